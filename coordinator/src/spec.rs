@@ -359,6 +359,9 @@ pub fn validate(spec: &StudySpec, file: &str) -> Result<()> {
                 ));
             };
             validate_grid(g, file)?;
+            if spec.kind == StudyKind::FootPosture {
+                validate_setting_axes(spec, g, file, &["apf_deg", "sev_deg"])?;
+            }
         }
         StudyKind::Validation => {
             if spec.monte_carlo.is_some() {
@@ -371,7 +374,65 @@ pub fn validate(spec: &StudySpec, file: &str) -> Result<()> {
             }
             if let Some(g) = &spec.grid {
                 validate_grid(g, file)?;
+                validate_setting_axes(spec, g, file, &[])?;
             }
+        }
+    }
+    Ok(())
+}
+
+/// The axes of a study kind whose jobs take no parameters of their own beyond `own`
+/// (validation: none; foot posture: its two offsets, both required) must each name a
+/// `[pipeline]` setting, and every value must make valid settings — an axis the
+/// pipeline would not read must not silently run the same job N times.
+fn validate_setting_axes(spec: &StudySpec, g: &Grid, file: &str, own: &[&str]) -> Result<()> {
+    let known = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
+    let base =
+        json!({ "pipeline": serde_json::to_value(&spec.pipeline).expect("settings serialize") });
+    for name in own {
+        if !g.axis.iter().any(|a| a.name == *name) {
+            return Err(spec_err(
+                file,
+                "grid.axis",
+                format!("(no `{name}`)"),
+                &format!(
+                    "a `{}` study needs a [[grid.axis]] named `{name}`",
+                    spec.kind.as_str()
+                ),
+            ));
+        }
+    }
+    for (i, a) in g.axis.iter().enumerate() {
+        if own.contains(&a.name.as_str()) {
+            continue;
+        }
+        let field = format!("grid.axis[{i}].name");
+        if known.get(&a.name).is_none() {
+            let mut names: Vec<&str> = own.to_vec();
+            if let Some(o) = known.as_object() {
+                names.extend(o.keys().map(String::as_str));
+            }
+            return Err(spec_err(
+                file,
+                &field,
+                &a.name,
+                &format!(
+                    "not a parameter of a `{}` study: an axis must be one of {}",
+                    spec.kind.as_str(),
+                    names.join(", ")
+                ),
+            ));
+        }
+        for v in axis_values(a, file, i)? {
+            let params = json!({ a.name.clone(): v.clone() });
+            i2s_worker::pipeline::job_settings(&base, &params).map_err(|e| {
+                spec_err(
+                    file,
+                    &format!("grid.axis[{i}] ({}).values", a.name),
+                    &v,
+                    &e.to_string(),
+                )
+            })?;
         }
     }
     Ok(())
@@ -879,5 +940,48 @@ values = ["anterior", "lateral"]
             e.contains("pipeline.recruitment_exponent") && e.contains('5'),
             "{e}"
         );
+    }
+
+    #[test]
+    fn validation_and_foot_posture_axes_must_be_read() {
+        let validation = |axis: &str, values: &str| {
+            format!(
+                "name = \"v\"\nseed = 1\nkind = \"validation\"\ntrials = [\"a.c3d\"]\n\
+                 [[grid.axis]]\nname = \"{axis}\"\nvalues = {values}\n"
+            )
+        };
+        assert!(parse_spec(
+            &validation("friction_model", r#"["cone", "actuators"]"#),
+            "v.toml"
+        )
+        .is_ok());
+        // A misspelt setting would run the same job twice under two labels.
+        let e = err(&validation("friction_modle", r#"["cone", "actuators"]"#));
+        assert!(
+            e.contains("grid.axis[0].name")
+                && e.contains("friction_modle")
+                && e.contains("friction_model"),
+            "{e}"
+        );
+        // A value the setting does not take names the axis and the value.
+        let e = err(&validation("friction_model", r#"["cone", "sphere"]"#));
+        assert!(
+            e.contains("grid.axis[0] (friction_model).values") && e.contains("sphere"),
+            "{e}"
+        );
+        let e = err(&validation("recruitment_exponent", "[3, 7]"));
+        assert!(e.contains("recruitment_exponent") && e.contains('7'), "{e}");
+        let posture = |axes: &str| {
+            format!("name = \"f\"\nseed = 1\nkind = \"foot_posture\"\ntrials = [\"a.c3d\"]\n{axes}")
+        };
+        let apf = "[[grid.axis]]\nname = \"apf_deg\"\nvalues = [0, 5]\n";
+        let sev = "[[grid.axis]]\nname = \"sev_deg\"\nvalues = [0, 5]\n";
+        assert!(parse_spec(&posture(&format!("{apf}{sev}")), "f.toml").is_ok());
+        let e = err(&posture(apf));
+        assert!(e.contains("sev_deg") && e.contains("foot_posture"), "{e}");
+        let e = err(&posture(&format!(
+            "{apf}{sev}[[grid.axis]]\nname = \"tilt\"\nvalues = [1]\n"
+        )));
+        assert!(e.contains("grid.axis[2].name") && e.contains("tilt"), "{e}");
     }
 }
