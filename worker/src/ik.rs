@@ -587,8 +587,14 @@ pub fn reference_kinematics(
         return Err(ModelError::Input("no frames".into()));
     }
     let frames = s.registration.frames(table.n_frames);
-    let (model, jc, scale) =
+    let mut anthro = anthro.clone();
+    anthro.mass_fractions = s.mass_convention.fractions();
+    let anthro = &anthro;
+    let (model, jc, mut scale) =
         crate::model::scaling::scale_to_subject(base, table, landmarks, anthro, &frames)?;
+    if s.mass_convention == crate::model::bsip::MassConvention::Winter2009 {
+        scale.mass_convention = s.mass_convention;
+    }
     // Upper-body markers that are not IK markers are registered on the HAT too, only to
     // place its segments (mass distribution of the HAT, [`crate::model::bsip::hat_inertia`]).
     let mut all_specs = specs.to_vec();
@@ -607,7 +613,6 @@ pub fn reference_kinematics(
         &model, table, &all_specs, &jc, landmarks, anthro, &frames, s,
     )?;
     let mut model = model;
-    let mut scale = scale;
     let mut upper_body = None;
     if s.hat_from_markers {
         if let Some(ub) = registration::upper_body(&model, &registered, landmarks, anthro) {

@@ -119,14 +119,17 @@ pub struct PipelineSettings {
     pub sole_from_stance: bool,
     /// Largest sole offset accepted from the stance measurement, m.
     pub max_sole_offset_m: f64,
-    /// Segment mass model: `dumas2007` (default) or `plug_in_gait` (Dempster masses at
-    /// Plug-in-Gait's CoM positions, to compare the whole-body CoM with Vicon's
-    /// `CentreOfMass`; inertias stay Dumas', so it is not meant for dynamics).
+    /// Segment mass model: `dumas2007` (default), `winter2009` (Dumas' segment geometry
+    /// with Winter 2009's — Dempster's — mass fractions, the thesis' distribution: lighter
+    /// thighs, heavier trunk) or `plug_in_gait` (Dempster masses at Plug-in-Gait's CoM
+    /// positions, to compare the whole-body CoM with Vicon's `CentreOfMass`; inertias stay
+    /// Dumas', so it is not meant for dynamics).
     pub mass_convention: crate::model::bsip::MassConvention,
     /// Arm swing in the dynamics: arms whose five markers (shoulder, elbow, both wrist
     /// markers, hand) the trial has are taken out of the HAT and moved by their markers
     /// as prescribed segments ([`crate::dynamics::arms`]); otherwise the arms stay rigid in
-    /// the HAT. Needs the HAT placed by markers and the `dumas2007` mass convention.
+    /// the HAT. Needs the HAT placed by markers and a Dumas-geometry mass convention
+    /// (`dumas2007` or `winter2009`).
     pub arm_swing: bool,
     /// Solver of the recruitment program: `native` (default; falls back to Clarabel per
     /// frame) or `clarabel`.

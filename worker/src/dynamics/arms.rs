@@ -128,11 +128,11 @@ pub fn arm_loads(
     else {
         return Ok(None);
     };
-    // The HAT is rebuilt without the arms from the same landmarks; that is exact only
-    // for a HAT placed by markers with the Dumas parameters.
+    // The HAT is rebuilt without the arms from the same landmarks and mass fractions;
+    // that is exact only for a HAT placed by markers with Dumas' geometry.
     if reference.upper_body.is_none()
         || !reference.scale.hat_from_markers
-        || reference.scale.mass_convention != bsip::MassConvention::Dumas2007
+        || reference.scale.mass_convention == bsip::MassConvention::PlugInGait
     {
         return Ok(None);
     }

@@ -58,6 +58,40 @@ pub struct BsipOptions {
     pub body_mass: f64,
     /// Subject stature, m (default 1.77); scales the upper-body segment lengths.
     pub stature: f64,
+    /// Which table gives the segment masses (default Dumas 2007; the geometry — CoM
+    /// positions, radii of gyration — is Dumas' either way).
+    pub fractions: MassFractions,
+}
+
+/// Source of the segment mass fractions.
+///
+/// - `Dumas2007`: the fractions of the Dumas table itself.
+/// - `Winter2009`: Winter 2009 Table 4.1 (Dempster's cadaver fractions), the mass
+///   distribution the thesis' AnyBody model used (§4.1.2): lighter thighs (0.100 of body
+///   mass against Dumas' 0.123), a heavier trunk. Each segment keeps Dumas' CoM position
+///   and radii of gyration; only its mass changes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MassFractions {
+    #[default]
+    Dumas2007,
+    Winter2009,
+}
+
+/// Winter 2009 Table 4.1 mass fraction of `seg` (thorax = thorax + abdomen). They sum to 1.
+pub fn winter_fraction(seg: Segment) -> f64 {
+    use Segment::*;
+    match seg {
+        HeadNeck => pig::HEAD,
+        Thorax => pig::THORAX,
+        Arm => pig::UPPER_ARM,
+        Forearm => pig::FOREARM,
+        Hand => pig::HAND,
+        Pelvis => pig::PELVIS,
+        Thigh => pig::THIGH,
+        Leg => pig::SHANK,
+        Foot => pig::FOOT,
+    }
 }
 
 impl Default for BsipOptions {
@@ -66,6 +100,7 @@ impl Default for BsipOptions {
             sex: Sex::Male,
             body_mass: 75.0,
             stature: 1.77,
+            fractions: MassFractions::Dumas2007,
         }
     }
 }
@@ -279,7 +314,11 @@ fn component(
     mirror: bool,
 ) -> BodyInertia {
     let d = dumas(seg, opts.sex);
-    let m = d.mass / mass_sum(opts.sex) * opts.body_mass;
+    let fraction = match opts.fractions {
+        MassFractions::Dumas2007 => d.mass / mass_sum(opts.sex),
+        MassFractions::Winter2009 => winter_fraction(seg),
+    };
+    let m = fraction * opts.body_mass;
     let mut c = Vector3::new(d.com[0], d.com[1], d.com[2]) * l;
     if mirror {
         c.z = -c.z;
@@ -552,6 +591,8 @@ pub fn hat_inertia_without_arms(
 /// Which segment mass convention the subject model uses.
 ///
 /// - `Dumas2007` (default; for dynamics): the tables of this module.
+/// - `Winter2009`: Dumas' geometry with Winter 2009's (Dempster's) mass fractions, the
+///   thesis' mass distribution ([`MassFractions::Winter2009`]); for dynamics.
 /// - `PlugInGait`: Vicon Plug-in-Gait's centre-of-mass model, so that the whole-body CoM
 ///   is comparable with Vicon's `CentreOfMass` output — see [`plug_in_gait_inertias`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -559,7 +600,18 @@ pub fn hat_inertia_without_arms(
 pub enum MassConvention {
     #[default]
     Dumas2007,
+    Winter2009,
     PlugInGait,
+}
+
+impl MassConvention {
+    /// The mass fractions the Dumas-geometry segments get under this convention.
+    pub fn fractions(self) -> MassFractions {
+        match self {
+            MassConvention::Winter2009 => MassFractions::Winter2009,
+            MassConvention::Dumas2007 | MassConvention::PlugInGait => MassFractions::Dumas2007,
+        }
+    }
 }
 
 /// Plug-in-Gait (Dempster, as tabulated in Winter 2009 Table 4.1 and used by Vicon PiG /
@@ -709,6 +761,7 @@ mod tests {
                 sex,
                 body_mass: 63.6,
                 stature: 1.58,
+                ..BsipOptions::default()
             };
             let b = segment_inertias(&m, &o, &SegmentLengths::of_model(&m).unwrap()).unwrap();
             let tot: f64 = b.iter().map(|x| x.mass).sum();
@@ -731,6 +784,46 @@ mod tests {
             }
         }
         assert!((dumas(Segment::Leg, Sex::Male).mass - 0.048).abs() < 1e-12);
+    }
+
+    #[test]
+    fn winter_fractions_move_mass_not_geometry() {
+        let m = Model::myoleg();
+        let len = SegmentLengths::of_model(&m).unwrap();
+        let dumas_opts = BsipOptions {
+            body_mass: 62.0,
+            ..BsipOptions::default()
+        };
+        let winter_opts = BsipOptions {
+            fractions: MassFractions::Winter2009,
+            ..dumas_opts.clone()
+        };
+        let d = segment_inertias(&m, &dumas_opts, &len).unwrap();
+        let w = segment_inertias(&m, &winter_opts, &len).unwrap();
+        let tot: f64 = w.iter().map(|x| x.mass).sum();
+        assert!((tot - 62.0).abs() < 1e-9, "{tot}");
+        // Winter 2009 Table 4.1: thigh 0.100, leg 0.0465, foot 0.0145, pelvis 0.142; the
+        // HAT (head-neck 0.081, thorax-abdomen 0.355, two arms of 0.050) 0.536.
+        for (body, frac) in [
+            ("femur_r", 0.100),
+            ("tibia_l", 0.0465),
+            ("calcn_r", 0.0145),
+            ("pelvis", 0.142),
+            (HAT, 0.536),
+        ] {
+            let id = m.body_id(body).unwrap();
+            assert!(
+                (w[id].mass - frac * 62.0).abs() < 1e-9,
+                "{body} {}",
+                w[id].mass
+            );
+            // A single Dumas segment keeps its CoM and its radii of gyration.
+            if body != HAT {
+                assert!((w[id].com - d[id].com).norm() < 1e-12, "{body}");
+                let k = w[id].mass / d[id].mass;
+                assert!((w[id].inertia - d[id].inertia * k).norm() < 1e-12, "{body}");
+            }
+        }
     }
 
     #[test]

@@ -171,6 +171,8 @@ pub struct Anthropometry {
     pub default_ankle_width: f64,
     /// Marker diameter, m (default 0.014, the PiG default).
     pub marker_diameter: f64,
+    /// Segment mass fractions (default Dumas 2007; [`super::bsip::MassFractions`]).
+    pub mass_fractions: super::bsip::MassFractions,
 }
 
 impl Default for Anthropometry {
@@ -184,6 +186,7 @@ impl Default for Anthropometry {
             default_knee_width: 0.10,
             default_ankle_width: 0.07,
             marker_diameter: 0.014,
+            mass_fractions: super::bsip::MassFractions::Dumas2007,
         }
     }
 }
@@ -203,6 +206,7 @@ impl Anthropometry {
             sex: self.sex,
             body_mass: self.body_mass,
             stature: self.stature,
+            fractions: self.mass_fractions,
         }
     }
     /// Check values; names the bad field.
