@@ -101,6 +101,17 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
                 .collect();
             let _ = writeln!(s, "{:width$} {name:>4}{vals}", label(&r.params));
         }
+        if r.metrics.contains_key("eRsingle_fx") {
+            let vals: String = COMPONENTS
+                .iter()
+                .map(|c| cell(r.metrics.get(&format!("eRsingle_{c}")).copied().flatten()))
+                .collect();
+            let _ = writeln!(
+                s,
+                "{:width$} {:>4}{vals}",
+                "  of e_R: from single support", ""
+            );
+        }
         if let Some(Some(n)) = r.metrics.get("frames_with_residuals") {
             let bw = r
                 .metrics
@@ -167,7 +178,13 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
             }
         }
         for (key, g) in groups.iter().filter(|(_, g)| g.len() > 1) {
-            for (name, prefix) in [("r", "r"), ("e_R", "eR")] {
+            for (name, prefix) in [("r", "r"), ("e_R", "eR"), ("", "eRsingle")] {
+                if !g
+                    .iter()
+                    .all(|r| r.metrics.contains_key(&format!("{prefix}_fx")))
+                {
+                    continue;
+                }
                 let vals: String = COMPONENTS
                     .iter()
                     .map(|c| {
@@ -183,7 +200,11 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
                         )
                     })
                     .collect();
-                let head = format!("mean of {} trials {key}", g.len());
+                let head = if prefix == "eRsingle" {
+                    "  of e_R: from single support".to_string()
+                } else {
+                    format!("mean of {} trials {key}", g.len())
+                };
                 let _ = writeln!(s, "{head:width$} {name:>4}{vals}");
             }
         }
@@ -191,6 +212,15 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
     for (name, vals) in [("r", THESIS_TABLE_4_1.0), ("e_R", THESIS_TABLE_4_1.1)] {
         let v: String = vals.iter().map(|x| cell(Some(*x))).collect();
         let _ = writeln!(s, "{:width$} {name:>4}{v}", "thesis table 4.1");
+    }
+    if rows.iter().any(|r| r.metrics.contains_key("eRsingle_fx")) {
+        let _ = writeln!(
+            s,
+            "\n\"of e_R: from single support\" is the part of e_R from the frames where the other foot has no \
+             contact and no residual acts: there the equations of motion alone fix the foot's wrench, so no \
+             recruitment or contact setting changes it (e_R² = that² + the part from the frames the recruitment \
+             shares between the feet)."
+        );
     }
     // Classic inverse dynamics with the measured forces (independent of the variant).
     if let Some(r) = rows.iter().find(|r| r.status == "done") {
@@ -436,5 +466,32 @@ mod tests {
             !single.contains("trial=") && !single.contains("mean of"),
             "{single}"
         );
+        assert!(!single.contains("single support"), "{single}");
+        // The single-support part of e_R: under each row and each mean, and explained.
+        let with_single: Vec<ExportRow> = rows[..3]
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let mut r = r.clone();
+                for c in COMPONENTS {
+                    let v = if c == "mz" {
+                        0.03 * (k + 1) as f64
+                    } else {
+                        0.01
+                    };
+                    r.metrics.insert(format!("eRsingle_{c}"), Some(v));
+                }
+                r
+            })
+            .collect();
+        let t = validation_table(&with_single);
+        let lines: Vec<&str> = t
+            .lines()
+            .filter(|l| l.starts_with("  of e_R: from single support"))
+            .collect();
+        assert_eq!(lines.len(), 4, "{t}");
+        // Mz column of the mean: (0.03 + 0.06 + 0.09) / 3 = 0.060.
+        assert!(lines[3].ends_with("  0.060"), "{}", lines[3]);
+        assert!(t.contains("equations of motion alone"), "{t}");
     }
 }

@@ -294,8 +294,10 @@ fn insert_stats(m: &mut BTreeMap<String, f64>, s: &validate::ComponentStats, suf
     for c in 0..6 {
         m.insert(metric_name("r", c, suffix), s.r[c]);
         m.insert(metric_name("eR", c, suffix), s.e_r[c]);
+        m.insert(metric_name("eRsingle", c, suffix), s.e_r_single[c]);
     }
     m.insert(format!("frames{suffix}"), s.n as f64);
+    m.insert(format!("frames_single_support{suffix}"), s.n_single as f64);
 }
 
 fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {

@@ -460,6 +460,30 @@ fn real_trial_grf_validation_all_variants() {
         // Thesis table 4.1 levels that are met by every variant.
         assert!(mean.e_r[1] <= THESIS_ER[1], "Fy e_R");
     }
+    // In single support the equations of motion alone fix the foot's wrench: that part of
+    // e_R is the same for every friction model and exponent (to the solvers' tolerance),
+    // never more than the whole, and (bundled walk) already above the thesis' e_R for My
+    // and Mz — no recruitment setting can reach those two targets here.
+    let first = &met[0].2;
+    assert!(
+        first.n_single >= 60,
+        "{} single-support frames",
+        first.n_single
+    );
+    for (v, _, mean) in &met {
+        assert_eq!(mean.n_single, first.n_single, "{v:?}");
+        for c in 0..6 {
+            assert!(
+                (mean.e_r_single[c] - first.e_r_single[c]).abs() < 1e-4,
+                "{v:?} {}: single-support e_R {:.5} vs {:.5}",
+                validate::COMPONENTS[c],
+                mean.e_r_single[c],
+                first.e_r_single[c]
+            );
+            assert!(mean.e_r_single[c] <= mean.e_r[c] + 1e-12);
+        }
+    }
+    assert!(first.e_r_single[4] > THESIS_ER[4] && first.e_r_single[5] > THESIS_ER[5]);
 }
 
 #[test]

@@ -29,8 +29,16 @@ pub struct ComponentStats {
     pub r: [f64; 6],
     /// RMSE / range of measured.
     pub e_r: [f64; 6],
+    /// The part of `e_r` from the single-support frames — the other foot has no active
+    /// contact point and no residual actuator acts, so the equations of motion alone fix
+    /// this foot's wrench and no recruitment setting can change it: `e_r² = e_r_single² +
+    /// (the rest)²`, both over all `n` frames and the same measured range. What remains
+    /// is from the frames where the recruitment shares the load between the feet.
+    pub e_r_single: [f64; 6],
     /// Frames used.
     pub n: usize,
+    /// Of those, single-support frames.
+    pub n_single: usize,
 }
 
 /// Validation table: per foot (right, left; `None` if < 10 clean frames) and the mean.
@@ -103,6 +111,7 @@ pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> Valid
     for (fi, meas) in measured.iter().enumerate() {
         let mut p: [Vec<f64>; 6] = Default::default();
         let mut m: [Vec<f64>; 6] = Default::default();
+        let mut single = Vec::new();
         for (k, fr) in result.frames.iter().enumerate() {
             let Some(ms) = meas.get(k) else { break };
             if !fr.solver.status.ok() {
@@ -112,6 +121,14 @@ pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> Valid
                 continue;
             };
             let pred = &fr.feet[fi];
+            single.push(
+                fr.feet[1 - fi].active_points == 0
+                    && fr
+                        .residual_force_n
+                        .iter()
+                        .chain(&fr.residual_moment_nm)
+                        .all(|v| *v == 0.0),
+            );
             for c in 0..3 {
                 p[c].push(pred.force[c]);
                 m[c].push(mo.force[c]);
@@ -124,7 +141,15 @@ pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> Valid
             per_foot[fi] = Some(ComponentStats {
                 r: std::array::from_fn(|c| pearson(&p[c], &m[c])),
                 e_r: std::array::from_fn(|c| relative_rmse(&p[c], &m[c])),
+                // Double-support predictions replaced by the measured values.
+                e_r_single: std::array::from_fn(|c| {
+                    let only: Vec<f64> = (0..n)
+                        .map(|k| if single[k] { p[c][k] } else { m[c][k] })
+                        .collect();
+                    relative_rmse(&only, &m[c])
+                }),
                 n,
+                n_single: single.iter().filter(|s| **s).count(),
             });
         }
     }
@@ -136,7 +161,11 @@ pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> Valid
         Some(ComponentStats {
             r: std::array::from_fn(|c| have.iter().map(|s| s.r[c]).sum::<f64>() / k),
             e_r: std::array::from_fn(|c| have.iter().map(|s| s.e_r[c]).sum::<f64>() / k),
+            e_r_single: std::array::from_fn(|c| {
+                have.iter().map(|s| s.e_r_single[c]).sum::<f64>() / k
+            }),
             n: have.iter().map(|s| s.n).sum(),
+            n_single: have.iter().map(|s| s.n_single).sum(),
         })
     };
     ValidationTable { per_foot, mean }
@@ -164,6 +193,11 @@ impl ValidationTable {
                 s += &format!(
                     "e_R {name:<5}{}\n",
                     st.e_r.map(|v| format!("{v:>7.3}")).join("")
+                );
+                s += &format!(
+                    "  of which single support{}  (n={})\n",
+                    st.e_r_single.map(|v| format!("{v:>7.3}")).join(""),
+                    st.n_single
                 );
             }
         }
