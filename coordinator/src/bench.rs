@@ -50,7 +50,7 @@ pub async fn bench_one(
     let srv = server::start(&db, "127.0.0.1:0", QueueConfig::default()).await?;
     let text = format!(
         "name = \"bench\"\nseed = 1\nkind = \"validation\"\ntrials = [\"noop.bin\"]\n\
-         [[grid.axis]]\nname = \"i\"\nmin = 0\nmax = {}\nstep = 1\n",
+         [[grid.axis]]\nname = \"max_gap_frames\"\nmin = 0\nmax = {}\nstep = 1\n",
         jobs - 1
     );
     let inputs = std::collections::BTreeMap::from([("noop.bin".to_string(), b"noop".to_vec())]);

@@ -216,11 +216,18 @@ pub async fn wait_finished(
     }
 }
 
-/// A grid study spec of `n` sample jobs (plus a baseline when `kind` has one).
+/// A grid study spec of `n` sample jobs (plus a baseline when `kind` has one). A
+/// validation study's axes must be pipeline settings: its axis is `max_gap_frames`
+/// (any count is valid), the others' a free parameter `x`.
 pub fn grid_spec(name: &str, kind: &str, n: usize, extra: &str) -> String {
+    let axis = if kind == "validation" {
+        "max_gap_frames"
+    } else {
+        "x"
+    };
     format!(
         "name = \"{name}\"\nseed = 42\nkind = \"{kind}\"\ntrials = [\"trial.bin\"]\nmax_attempts = 3\n{extra}\n\
-         [[grid.axis]]\nname = \"x\"\nmin = 0\nmax = {}\nstep = 1\n",
+         [[grid.axis]]\nname = \"{axis}\"\nmin = 0\nmax = {}\nstep = 1\n",
         n - 1
     )
 }
