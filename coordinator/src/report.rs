@@ -112,6 +112,15 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
                 "  of e_R: from single support", ""
             );
         }
+        if r.metrics.contains_key("eR_whole_fx") {
+            for (name, prefix) in [("r", "r_whole"), ("e_R", "eR_whole")] {
+                let vals: String = COMPONENTS[..3]
+                    .iter()
+                    .map(|c| cell(r.metrics.get(&format!("{prefix}_{c}")).copied().flatten()))
+                    .collect();
+                let _ = writeln!(s, "{:width$} {name:>4}{vals}", "  whole body (sum of feet)");
+            }
+        }
         if let Some(Some(n)) = r.metrics.get("frames_with_residuals") {
             let bw = r
                 .metrics
@@ -220,6 +229,14 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
              contact and no residual acts: there the equations of motion alone fix the foot's wrench, so no \
              recruitment or contact setting changes it (e_R² = that² + the part from the frames the recruitment \
              shares between the feet)."
+        );
+    }
+    if rows.iter().any(|r| r.metrics.contains_key("eR_whole_fx")) {
+        let _ = writeln!(
+            s,
+            "\"whole body (sum of feet)\" compares the two feet's sum with the plates' sum over the frames where the \
+             plates measure the whole ground reaction (no residual): the equations of motion alone fix that sum, so \
+             its error is the kinematics and mass model's; in double support the two feet share it (at best half each)."
         );
     }
     // Classic inverse dynamics with the measured forces (independent of the variant).

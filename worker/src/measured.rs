@@ -247,6 +247,48 @@ fn in_air(trial: &Trial, feet: &FootForces, foot: Foot) -> Vec<bool> {
     air
 }
 
+/// Per frame: the plates measure the whole ground reaction — every foot is on a plate or
+/// certainly in the air ([`in_air`]), and none has a loadable contact point of the
+/// reference kinematics outside every plate.
+pub fn whole_body_frames(trial: &Trial, feet: &FootForces, grid: &ReferenceGrid) -> Vec<bool> {
+    let n = feet.left.len().min(feet.right.len()).min(grid.world.len());
+    let air = Foot::BOTH.map(|foot| in_air(trial, feet, foot));
+    // A grid point that could carry load where no plate measures it.
+    let off_plates = |k: usize, foot: Foot| {
+        grid.points(foot).any(|i| {
+            let p = grid.world[k][i];
+            grid.loadable(k, i)
+                && !trial
+                    .plates
+                    .iter()
+                    .any(|pl| pl.contains([p.x, p.y, p.z], 0.0))
+        })
+    };
+    (0..n)
+        .map(|k| {
+            Foot::BOTH.iter().all(|&foot| {
+                (plate_of(feet, k, foot).is_some() || air[foot.index()][k]) && !off_plates(k, foot)
+            })
+        })
+        .collect()
+}
+
+/// The whole ground reaction force the plates measure per frame (lab frame, N; the sum
+/// over the feet), where they measure all of it ([`whole_body_frames`]).
+pub fn whole_body_force(
+    trial: &Trial,
+    feet: &FootForces,
+    grid: &ReferenceGrid,
+) -> Vec<Option<[f64; 3]>> {
+    whole_body_frames(trial, feet, grid)
+        .into_iter()
+        .enumerate()
+        .map(|(k, all)| {
+            all.then(|| std::array::from_fn(|c| feet.left[k].force[c] + feet.right[k].force[c]))
+        })
+        .collect()
+}
+
 /// The body mass the plates weigh (module docs: the frames are those where each foot is
 /// on a plate — with no loadable contact point off the plates — or certainly in the air,
 /// see [`in_air`]); `None` without a long enough
@@ -261,28 +303,11 @@ pub fn plate_mass(
     if n < 6 {
         return None;
     }
-    let air = Foot::BOTH.map(|foot| in_air(trial, feet, foot));
-    // A grid point that could carry load where no plate measures it.
-    let off_plates = |k: usize, foot: Foot| {
-        grid.points(foot).any(|i| {
-            let p = grid.world[k][i];
-            grid.loadable(k, i)
-                && !trial
-                    .plates
-                    .iter()
-                    .any(|pl| pl.contains([p.x, p.y, p.z], 0.0))
-        })
-    };
-    // Every foot on a plate or in the air, and none loading the floor off the plates.
-    let measured_all = |k: usize| {
-        Foot::BOTH.iter().all(|&foot| {
-            (plate_of(feet, k, foot).is_some() || air[foot.index()][k]) && !off_plates(k, foot)
-        })
-    };
+    let measured_all = whole_body_frames(trial, feet, grid);
     // Longest run, kept 2 frames clear of the trial ends for the CoM velocity slope.
     let (mut best, mut start) = ((0, 0), None);
     for k in 2..=n - 3 {
-        let ok = k < n - 3 && measured_all(k);
+        let ok = k < n - 3 && measured_all[k];
         match (ok, start) {
             (true, None) => start = Some(k),
             (false, Some(s)) => {

@@ -64,6 +64,9 @@ pub struct TrialContext {
     pub subject: SubjectScale,
     /// Measured reaction per frame, `[right, left]`.
     pub measured: [Vec<MeasuredFoot>; 2],
+    /// The whole ground reaction force per frame where the plates measure all of it
+    /// ([`measured::whole_body_force`]).
+    pub whole_body: Vec<Option<[f64; 3]>>,
     /// Frames that the plate assignment found clean but the model-based rules dropped.
     pub dropped: DroppedFrames,
     /// What the force plates weigh, when the trial allows it ([`measured::plate_mass`]).
@@ -145,6 +148,7 @@ impl TrialContext {
         };
         let grid = measured::ReferenceGrid::new(&reference, trial.marker_rate_hz)?;
         let plate_mass = measured::plate_mass(&trial, &feet, &reference, &grid);
+        let whole_body = measured::whole_body_force(&trial, &feet, &grid);
         let subject_mass_kg = trial.subject.mass_kg;
         if settings.body_mass == BodyMass::ForcePlates {
             // The plates' mass for the dynamics: the same reference with the segment
@@ -185,6 +189,7 @@ impl TrialContext {
             dynamics_model,
             arms,
             measured,
+            whole_body,
             dropped,
             plate_mass,
             subject_mass_kg,
@@ -511,6 +516,13 @@ fn validation_like(ctx: &TrialContext, d: &DynamicsResult) -> Result<JobOutput> 
         if let Some(s) = &table.per_foot[i] {
             insert_stats(&mut m, s, suffix);
         }
+    }
+    if let Some(w) = validate::compare_whole_body(d, &ctx.whole_body) {
+        for c in 0..3 {
+            m.insert(metric_name("r_whole", c, ""), w.r[c]);
+            m.insert(metric_name("eR_whole", c, ""), w.e_r[c]);
+        }
+        m.insert("frames_whole_body".into(), w.n as f64);
     }
     solver_metrics(&mut m, d);
     for (i, suffix) in [(0, "_right"), (1, "_left")] {

@@ -735,3 +735,49 @@ fn reactions_close_at_the_root_with_prescribed_arms() {
         assert!(m.norm() < 1e-5 * bw, "frame {k}: root moment {m}");
     }
 }
+
+/// The predicted ground reaction summed over the feet is the whole body's m·(a_CoM − g),
+/// with the CoM acceleration taken independently by central differences of the model's
+/// forward-kinematics CoM (arms rigid in the HAT, so the model carries every mass); the
+/// whole-body comparison with the plates then measures the kinematics, not the
+/// recruitment.
+#[test]
+fn real_trial_sum_of_feet_is_the_com_acceleration() {
+    let ctx = crate::pipeline::bundled_context();
+    let model = &ctx.reference.model;
+    let q = &ctx.reference.ik.q_filtered;
+    let rate = ctx.trial.marker_rate_hz;
+    let s = PipelineSettings::default();
+    let res =
+        super::solve_trial_with_arms(model, &ctx.muscles, q, rate, ctx.subject, &s, None).unwrap();
+    let com: Vec<Vector3<f64>> = q.iter().map(|q| model.com(&model.forward(q))).collect();
+    let mass: f64 = model.inertia.iter().map(|b| b.mass).sum();
+    let bw = res.body_weight_n;
+    assert!((mass * inverse::GRAVITY - bw).abs() < 1e-6 * bw);
+    let h = 1.0 / rate;
+    let mut checked = 0;
+    let mut worst: f64 = 0.0;
+    for k in 2..q.len() - 2 {
+        let f = &res.frames[k];
+        let residual = f
+            .residual_force_n
+            .iter()
+            .chain(&f.residual_moment_nm)
+            .any(|v| *v != 0.0);
+        if !f.solver.status.ok() || residual {
+            continue;
+        }
+        let a = (com[k + 1] - 2.0 * com[k] + com[k - 1]) / (h * h);
+        let expect = mass * (a + Vector3::new(0.0, 0.0, inverse::GRAVITY));
+        let pred: Vector3<f64> = f.feet.iter().map(|x| Vector3::from(x.force_world_n)).sum();
+        worst = worst.max((pred - expect).norm() / bw);
+        checked += 1;
+    }
+    assert!(checked > 200, "{checked} frames");
+    assert!(worst < 0.01, "sum of feet vs m(a_CoM − g): {worst:.4} BW");
+    // Against the plates' sum where they measure the whole reaction.
+    let w = validate::compare_whole_body(&res, &ctx.whole_body).expect("whole-body frames");
+    eprintln!("whole body vs plates: {w:?}");
+    assert!(w.n >= 60, "{}", w.n);
+    assert!(w.r.iter().all(|r| *r > 0.8), "{:?}", w.r);
+}

@@ -48,6 +48,60 @@ pub struct ValidationTable {
     pub mean: Option<ComponentStats>,
 }
 
+/// The whole-body ground reaction force — the sum over the feet — predicted vs measured
+/// (the sum over the plates), over the frames where the plates measure all of it and no
+/// residual actuator acts. The equations of motion alone fix the predicted sum (the
+/// model's m·(a_CoM − g)), so this is the kinematics and mass model against the plates,
+/// whatever the recruitment: in double support, if the sum is off by E, the two feet
+/// are off by E together (at best E/2 each).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WholeBodyStats {
+    /// Pearson r of Fx Fy Fz (progression frame, / body weight).
+    pub r: [f64; 3],
+    /// e_R of Fx Fy Fz.
+    pub e_r: [f64; 3],
+    /// Frames used.
+    pub n: usize,
+}
+
+/// [`WholeBodyStats`] of `result` against `measured[k]` (lab-frame N, `None` where the
+/// plates do not measure the whole reaction); `None` with fewer than 10 frames.
+pub fn compare_whole_body(
+    result: &DynamicsResult,
+    measured: &[Option<[f64; 3]>],
+) -> Option<WholeBodyStats> {
+    let ex = Vector3::from(result.progression);
+    let ey = Vector3::z().cross(&ex);
+    let axes = [ex, ey, Vector3::z()];
+    let mut p: [Vec<f64>; 3] = Default::default();
+    let mut m: [Vec<f64>; 3] = Default::default();
+    for (k, fr) in result.frames.iter().enumerate() {
+        let Some(Some(meas)) = measured.get(k) else {
+            continue;
+        };
+        let residual = fr
+            .residual_force_n
+            .iter()
+            .chain(&fr.residual_moment_nm)
+            .any(|v| *v != 0.0);
+        if !fr.solver.status.ok() || residual {
+            continue;
+        }
+        let pred: Vector3<f64> = fr.feet.iter().map(|f| Vector3::from(f.force_world_n)).sum();
+        let meas = Vector3::from(*meas);
+        for c in 0..3 {
+            p[c].push(pred.dot(&axes[c]) / result.body_weight_n);
+            m[c].push(meas.dot(&axes[c]) / result.body_weight_n);
+        }
+    }
+    let n = p[0].len();
+    (n >= 10).then(|| WholeBodyStats {
+        r: std::array::from_fn(|c| pearson(&p[c], &m[c])),
+        e_r: std::array::from_fn(|c| relative_rmse(&p[c], &m[c])),
+        n,
+    })
+}
+
 /// Component names in table order.
 pub const COMPONENTS: [&str; 6] = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"];
 
