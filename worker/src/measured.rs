@@ -307,7 +307,7 @@ pub fn plate_mass(
     // Longest run, kept 2 frames clear of the trial ends for the CoM velocity slope.
     let (mut best, mut start) = ((0, 0), None);
     for k in 2..=n - 3 {
-        let ok = k < n - 3 && measured_all[k];
+        let ok = k < n - 3 && measured_all.get(k).copied().unwrap_or(false);
         match (ok, start) {
             (true, None) => start = Some(k),
             (false, Some(s)) => {
