@@ -16,7 +16,10 @@ use crate::Result;
 pub struct NoopExecutor;
 
 impl Executor for NoopExecutor {
-    fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, String> {
+    fn execute(
+        &self,
+        job: &JobInput,
+    ) -> std::result::Result<JobOutput, i2s_worker::executor::JobError> {
         let mut out = JobOutput::default();
         out.metrics.insert("index".into(), job.index as f64);
         Ok(out)

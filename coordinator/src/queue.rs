@@ -110,6 +110,17 @@ pub enum CompletionOutcome {
     Rejected,
 }
 
+/// How a worker reports a job it did not complete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FailMode {
+    /// A failure of this attempt: retried with backoff up to the study's `max_attempts`.
+    Retry,
+    /// A deterministic failure (bad input, an unbuilt stage): failed now, not retried.
+    Permanent,
+    /// Given back untried (worker shutting down): pending again, no failure counted.
+    Release,
+}
+
 /// Outcome of a reported failure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FailOutcome {
@@ -206,7 +217,7 @@ enum Cmd {
         Vec<(LeaseKey, StoredResult)>,
         Reply<Vec<CompletionOutcome>>,
     ),
-    Fail(String, LeaseKey, String, bool, Reply<FailOutcome>),
+    Fail(String, LeaseKey, String, FailMode, Reply<FailOutcome>),
     Cancel(String, Reply<u64>),
     Reap(Reply<u64>),
 }
@@ -311,9 +322,9 @@ impl Queue {
         worker: &str,
         key: LeaseKey,
         error: &str,
-        release: bool,
+        mode: FailMode,
     ) -> Result<FailOutcome> {
-        self.call(|r| Cmd::Fail(worker.into(), key, error.into(), release, r))
+        self.call(|r| Cmd::Fail(worker.into(), key, error.into(), mode, r))
             .await
     }
     /// Cancels a study: its unfinished jobs become `cancelled`.
@@ -486,8 +497,8 @@ impl Writer {
                 let x = self.complete(&w, done).await;
                 finisher(r, x)
             }
-            Cmd::Fail(w, key, err, release, r) => {
-                let x = self.fail(&w, key, &err, release).await;
+            Cmd::Fail(w, key, err, mode, r) => {
+                let x = self.fail(&w, key, &err, mode).await;
                 finisher(r, x)
             }
             Cmd::Cancel(name, r) => {
@@ -900,6 +911,7 @@ impl Writer {
         idx: u64,
         error: &str,
         t: f64,
+        permanent: bool,
     ) -> Result<FailOutcome> {
         let meta = self.meta(sid).await?;
         let row = sqlx::query("SELECT failures, baseline FROM jobs WHERE study_id = ? AND idx = ?")
@@ -909,7 +921,7 @@ impl Writer {
             .await?;
         let failures = row.get::<i64, _>(0) as u64 + 1;
         let is_baseline = row.get::<i64, _>(1) != 0;
-        if failures < meta.max_attempts as u64 {
+        if !permanent && failures < meta.max_attempts as u64 {
             sqlx::query(
                 "UPDATE jobs SET state = 'pending', failures = ?, last_error = ?, lease_expires = NULL, not_before = ?
                  WHERE study_id = ? AND idx = ?",
@@ -935,7 +947,7 @@ impl Writer {
         .execute(&mut self.conn)
         .await?;
         if is_baseline {
-            let msg = format!("baseline job {idx} failed after {failures} attempts: {error}");
+            let msg = format!("baseline job {idx} failed after {failures} attempt(s): {error}");
             sqlx::query(
                 "UPDATE jobs SET state = 'failed', last_error = ?, finished_at = ?
                  WHERE study_id = ? AND depends_on = ? AND state IN ('waiting', 'pending')",
@@ -956,7 +968,7 @@ impl Writer {
         worker: &str,
         k: LeaseKey,
         error: &str,
-        release: bool,
+        mode: FailMode,
     ) -> Result<FailOutcome> {
         let t = now();
         let held = sqlx::query("SELECT 1 FROM jobs WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'")
@@ -969,7 +981,7 @@ impl Writer {
         if !held {
             return Ok(FailOutcome::Rejected);
         }
-        if release {
+        if mode == FailMode::Release {
             sqlx::query("UPDATE jobs SET state = 'pending', lease_expires = NULL WHERE study_id = ? AND idx = ?")
                 .bind(k.study_id)
                 .bind(k.index as i64)
@@ -977,8 +989,17 @@ impl Writer {
                 .await?;
             return Ok(FailOutcome::Released);
         }
-        let error = format!("{error} (worker {worker}, attempt {})", k.attempt);
-        self.record_failure(k.study_id, k.index, &error, t).await
+        let permanent = mode == FailMode::Permanent;
+        let error = if permanent {
+            format!(
+                "{error} (worker {worker}, attempt {}; not retried: the failure is deterministic)",
+                k.attempt
+            )
+        } else {
+            format!("{error} (worker {worker}, attempt {})", k.attempt)
+        };
+        self.record_failure(k.study_id, k.index, &error, t, permanent)
+            .await
     }
 
     async fn reap(&mut self) -> Result<u64> {
@@ -998,7 +1019,7 @@ impl Writer {
                 worker.unwrap_or_default()
             );
             tracing::warn!(study = sid, index = idx, "{msg}");
-            self.record_failure(sid, idx, &msg, t).await?;
+            self.record_failure(sid, idx, &msg, t, false).await?;
         }
         Ok(n)
     }

@@ -12,7 +12,7 @@ use tokio::net::TcpListener;
 use tonic::transport::server::TcpIncoming;
 use tonic::{Request, Response, Status};
 
-use crate::queue::{self, CompletionOutcome, LeaseKey, Queue, StoredResult, StudyInfo};
+use crate::queue::{self, CompletionOutcome, FailMode, LeaseKey, Queue, StoredResult, StudyInfo};
 use crate::spec;
 use crate::{Error, Result};
 
@@ -30,6 +30,17 @@ pub struct Service {
 impl Service {
     pub fn new(queue: Queue, lease_ttl: Duration) -> Self {
         Service { queue, lease_ttl }
+    }
+}
+
+/// `release` wins: a worker giving a job back has not run it.
+fn fail_mode(release: bool, permanent: bool) -> FailMode {
+    if release {
+        FailMode::Release
+    } else if permanent {
+        FailMode::Permanent
+    } else {
+        FailMode::Retry
     }
 }
 
@@ -264,7 +275,7 @@ impl Coordinator for Service {
         let k = key(r.lease)?;
         let o = self
             .queue
-            .fail(&r.worker_id, k, &r.error, r.release)
+            .fail(&r.worker_id, k, &r.error, fail_mode(r.release, r.permanent))
             .await?;
         Ok(Response::new(pb::FailJobResponse {
             outcome: o.as_str().to_string(),

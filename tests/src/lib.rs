@@ -11,7 +11,7 @@ use i2s_coordinator::queue::{ExportRow, QueueConfig};
 use i2s_coordinator::server::{self, ServerHandle};
 use i2s_coordinator::spec;
 use i2s_worker::client::{WorkerConfig, WorkerStats};
-use i2s_worker::executor::{Executor, JobInput, JobOutput};
+use i2s_worker::executor::{Executor, JobError, JobInput, JobOutput};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
@@ -43,11 +43,13 @@ pub fn deterministic_metrics(job: &JobInput) -> BTreeMap<String, f64> {
 }
 
 /// A deterministic test executor that records every execution and can be told to fail
-/// some indices always, or to sleep.
+/// some indices always (a failure of the attempt, retried), to fail some as
+/// deterministic (not retried), or to sleep.
 #[derive(Default)]
 pub struct TestExecutor {
     pub sleep: Duration,
     pub always_fail: Vec<u64>,
+    pub permanent_fail: Vec<u64>,
     pub executions: Mutex<Vec<(i64, u64, u64)>>,
     pub count: AtomicU64,
 }
@@ -62,7 +64,7 @@ impl TestExecutor {
 }
 
 impl Executor for TestExecutor {
-    fn execute(&self, job: &JobInput) -> Result<JobOutput, String> {
+    fn execute(&self, job: &JobInput) -> Result<JobOutput, JobError> {
         self.executions
             .lock()
             .unwrap()
@@ -72,7 +74,13 @@ impl Executor for TestExecutor {
             std::thread::sleep(self.sleep);
         }
         if self.always_fail.contains(&job.index) {
-            return Err(format!("synthetic failure of job {}", job.index));
+            return Err(format!("synthetic failure of job {}", job.index).into());
+        }
+        if self.permanent_fail.contains(&job.index) {
+            return Err(JobError::permanent(format!(
+                "synthetic bad input of job {}",
+                job.index
+            )));
         }
         // The trial input must be there and match what was submitted.
         let trial = job

@@ -103,6 +103,54 @@ async fn failing_jobs_and_failed_baseline() {
     c2.shutdown().await;
 }
 
+/// A deterministic failure (bad input) fails its job at the first attempt, with the
+/// worker's message; a deterministic baseline failure fails its dependents unrun.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn deterministic_failures_are_not_retried() {
+    let exec = Arc::new(TestExecutor {
+        permanent_fail: vec![4],
+        always_fail: vec![6],
+        ..Default::default()
+    });
+    let c = start_cluster(2, 2, exec.clone()).await;
+    c.submit(&grid_spec("bad", "validation", 10, ""), b"t")
+        .await;
+    let s = c.wait_finished("bad", Duration::from_secs(60)).await;
+    assert_eq!(s.count("done"), 8, "{s:?}");
+    assert_eq!(s.count("failed"), 2, "{s:?}");
+    let rows = c.export("bad").await;
+    let r4 = &rows[4];
+    assert_eq!((r4.status.as_str(), r4.attempts), ("failed", 1));
+    let e4 = r4.error.as_deref().unwrap();
+    assert!(
+        e4.contains("synthetic bad input of job 4") && e4.contains("not retried"),
+        "{e4}"
+    );
+    assert_eq!(exec.executions().iter().filter(|e| e.1 == 4).count(), 1);
+    // A failure of the attempt is still retried up to max_attempts.
+    assert_eq!((rows[6].status.as_str(), rows[6].attempts), ("failed", 3));
+
+    let exec2 = Arc::new(TestExecutor {
+        permanent_fail: vec![0],
+        ..Default::default()
+    });
+    let c2 = start_cluster(1, 2, exec2.clone()).await;
+    c2.submit(&grid_spec("badbase", "systematic", 5, ""), b"t")
+        .await;
+    let s = c2.wait_finished("badbase", Duration::from_secs(60)).await;
+    assert_eq!(s.count("failed"), 6, "{s:?}");
+    let rows = c2.export("badbase").await;
+    assert_eq!(rows[0].attempts, 1);
+    for r in &rows[1..] {
+        let e = r.error.as_deref().unwrap();
+        assert!(e.contains("baseline job 0 failed after 1 attempt"), "{e}");
+        assert_eq!(r.attempts, 0);
+    }
+    assert_eq!(exec2.executions().len(), 1);
+    c.shutdown().await;
+    c2.shutdown().await;
+}
+
 /// Must show 5: another protocol version is refused naming both versions.
 #[tokio::test]
 async fn other_protocol_version_is_refused() {

@@ -21,7 +21,7 @@ use tokio::sync::mpsc;
 use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
 
-use crate::executor::{Executor, JobInput, JobOutput, LocalInput};
+use crate::executor::{Executor, JobError, JobInput, JobOutput, LocalInput};
 use crate::inputs::InputCache;
 use crate::{Error, Result};
 
@@ -78,7 +78,7 @@ pub struct WorkerStats {
 
 struct Finished {
     lease: pb::LeaseRef,
-    outcome: std::result::Result<JobOutput, String>,
+    outcome: std::result::Result<JobOutput, JobError>,
     seconds: f64,
 }
 
@@ -394,13 +394,19 @@ async fn flush(
             keep.push(f);
             continue;
         }
-        let msg = f.outcome.as_ref().err().cloned().unwrap_or_default();
+        let e = f
+            .outcome
+            .as_ref()
+            .err()
+            .cloned()
+            .unwrap_or_else(|| "".into());
         match client
             .fail_job(pb::FailJobRequest {
                 worker_id: wid.to_string(),
                 lease: Some(f.lease),
-                error: msg,
+                error: e.message,
                 release: false,
+                permanent: !e.retry,
             })
             .await
         {
@@ -430,6 +436,7 @@ async fn release_running(st: &mut State, client: &mut CoordinatorClient<Channel>
                 }),
                 error: "worker shut down before the job finished".into(),
                 release: true,
+                permanent: false,
             })
             .await;
     }
@@ -526,7 +533,7 @@ async fn start_job(
             Err(s) if s.code() == Code::DataLoss || s.code() == Code::NotFound => {
                 let _ = st.tx.send(Finished {
                     lease,
-                    outcome: Err(format!("input {}: {}", r.name, s.message())),
+                    outcome: Err(format!("input {}: {}", r.name, s.message()).into()),
                     seconds: 0.0,
                 });
                 return Ok(());
@@ -551,9 +558,10 @@ async fn start_job(
                         .map(|s| s.to_string())
                         .or_else(|| p.downcast_ref::<String>().cloned())
                         .unwrap_or_default()
-                )),
+                )
+                .into()),
             },
-            Err(e) => Err(e),
+            Err(e) => Err(e.into()),
         };
         let _ = tx.send(Finished {
             lease,

@@ -48,15 +48,56 @@ pub struct JobOutput {
     pub artifact: Option<Vec<u8>>,
 }
 
-/// Runs jobs. `Err(message)` is a failure of this attempt (retried with backoff up to
-/// the study's `max_attempts`); numeric outcomes belong in the metrics.
+/// Why a job did not complete. `retry: true` (what a plain message converts to) is a
+/// failure of this attempt, retried with backoff up to the study's `max_attempts`;
+/// `retry: false` is deterministic — the same job would fail the same way (a job's result
+/// depends only on its spec, index and inputs) — and fails the job at once.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JobError {
+    pub message: String,
+    pub retry: bool,
+}
+
+impl JobError {
+    /// A deterministic failure: not retried.
+    pub fn permanent(message: impl Into<String>) -> Self {
+        JobError {
+            message: message.into(),
+            retry: false,
+        }
+    }
+}
+
+impl From<String> for JobError {
+    fn from(message: String) -> Self {
+        JobError {
+            message,
+            retry: true,
+        }
+    }
+}
+
+impl From<&str> for JobError {
+    fn from(message: &str) -> Self {
+        message.to_string().into()
+    }
+}
+
+impl std::fmt::Display for JobError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+/// Runs jobs. `Err` is a failure ([`JobError`]: retried, or not when deterministic);
+/// numeric outcomes belong in the metrics.
 pub trait Executor: Send + Sync + 'static {
     /// Study kinds this executor runs; empty means any.
     fn kinds(&self) -> Vec<String> {
         Vec::new()
     }
     /// Runs one job.
-    fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, String>;
+    fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, JobError>;
 }
 
 /// The worker's production executor: dispatches on the study kind to the numeric
@@ -67,7 +108,15 @@ pub struct PipelineExecutor {
 }
 
 impl Executor for PipelineExecutor {
-    fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, String> {
-        crate::pipeline::run_job(&self.cache, job).map_err(|e| e.to_string())
+    fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, JobError> {
+        crate::pipeline::run_job(&self.cache, job).map_err(|e| {
+            // Bad input, settings and unbuilt kinds fail the same way every time; only
+            // I/O and the coordinator connection can go differently on another attempt.
+            let retry = matches!(e, crate::Error::Io { .. } | crate::Error::Rpc(_));
+            JobError {
+                message: e.to_string(),
+                retry,
+            }
+        })
     }
 }
