@@ -278,14 +278,23 @@ impl ContextCache {
             input.sha256,
             serde_json::to_string(settings).expect("settings serialize")
         );
-        shared_cell(&self.map, key)
-            .get_or_init(|| {
-                let bytes = std::fs::read(&input.path)
-                    .map_err(|e| format!("{}: {e}", input.path.display()))?;
+        let cell = shared_cell(&self.map, key);
+        // The file is read outside the cell: an I/O error is this attempt's (retried, and
+        // not cached), while what the trial's content gives — a context or a refusal of
+        // bad input — is the same every time and cached either way.
+        if cell.get().is_none() {
+            let bytes = std::fs::read(&input.path).map_err(|source| Error::Io {
+                path: input.path.clone(),
+                source,
+            })?;
+            cell.get_or_init(|| {
                 TrialContext::build(&bytes, &input.name, settings, mass, height)
                     .map(Arc::new)
                     .map_err(|e| e.to_string())
-            })
+            });
+        }
+        cell.get()
+            .expect("initialised above")
             .clone()
             .map_err(Error::Input)
     }
