@@ -8,9 +8,11 @@
 //!
 //! Job states: `waiting` (for the baseline) → `pending` → `leased` → `done` | `failed`,
 //! plus `cancelled`. Each lease increments `attempt`, the fencing token: a completion,
-//! failure or heartbeat carrying another token changes nothing. An expired lease goes
-//! back to `pending` (with backoff) while failures < max_attempts, else to `failed`
-//! with the last error. A failed baseline fails its dependents naming the baseline.
+//! failure or heartbeat carrying another token changes nothing. An expired lease or a
+//! failed attempt goes back to `pending` (with backoff) while failures < max_attempts,
+//! else to `failed` with the last error; a failure the worker reports as deterministic
+//! ([`FailMode::Permanent`]) goes to `failed` at once. A failed baseline fails its
+//! dependents naming the baseline.
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;

@@ -475,3 +475,17 @@ pub async fn start(
         task,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A released job was not run, whatever else the request says.
+    #[test]
+    fn release_wins_over_permanent() {
+        assert_eq!(fail_mode(true, true), FailMode::Release);
+        assert_eq!(fail_mode(true, false), FailMode::Release);
+        assert_eq!(fail_mode(false, true), FailMode::Permanent);
+        assert_eq!(fail_mode(false, false), FailMode::Retry);
+    }
+}

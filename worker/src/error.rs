@@ -32,6 +32,11 @@ pub enum Error {
     /// A job's executor failed for a reason that is not a numeric outcome.
     #[error("job failed: {0}")]
     Job(String),
+    /// The job asks for something this worker build cannot do (a study kind it lacks, a
+    /// setting value it does not know): another build might, so it is not the job's
+    /// fault.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 impl Error {

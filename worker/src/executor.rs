@@ -110,13 +110,90 @@ pub struct PipelineExecutor {
 impl Executor for PipelineExecutor {
     fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, JobError> {
         crate::pipeline::run_job(&self.cache, job).map_err(|e| {
-            // Bad input, settings and unbuilt kinds fail the same way every time; only
-            // I/O and the coordinator connection can go differently on another attempt.
-            let retry = matches!(e, crate::Error::Io { .. } | crate::Error::Rpc(_));
+            // Bad input and out-of-range settings fail the same way every time (the
+            // result depends only on spec, index and inputs). I/O, the coordinator
+            // connection, and what this build cannot do (another worker's build might)
+            // can go differently on another attempt.
+            let retry = matches!(
+                e,
+                crate::Error::Io { .. } | crate::Error::Rpc(_) | crate::Error::Unsupported(_)
+            );
             JobError {
                 message: e.to_string(),
                 retry,
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn job(kind: &str, pipeline: serde_json::Value, trial: PathBuf) -> JobInput {
+        JobInput {
+            study_id: 1,
+            study_name: "t".into(),
+            index: 0,
+            attempt: 1,
+            seed: 1,
+            kind: kind.into(),
+            params: json!({}),
+            spec: json!({ "pipeline": pipeline }),
+            inputs: vec![LocalInput {
+                role: "trial".into(),
+                name: "walk.c3d".into(),
+                // The cache keys on the content hash: one per file of the test.
+                sha256: format!(
+                    "{:0>64}",
+                    trial.to_string_lossy().bytes().map(u64::from).sum::<u64>()
+                ),
+                path: trial,
+            }],
+            baseline: None,
+        }
+    }
+
+    /// What may go differently on another attempt is retried; what the job's own input
+    /// decides is not.
+    #[test]
+    fn pipeline_errors_say_whether_to_retry() {
+        let dir = tempfile::tempdir().unwrap();
+        let garbage = dir.path().join("garbage.c3d");
+        std::fs::write(&garbage, b"not a c3d file at all").unwrap();
+        let exec = PipelineExecutor::default();
+        let run = |kind: &str, pipeline: serde_json::Value, path: &std::path::Path| {
+            exec.execute(&job(kind, pipeline, path.to_path_buf()))
+                .expect_err("must fail")
+        };
+        // A corrupt trial: the same every time.
+        let e = run("validation", json!({}), &garbage);
+        assert!(!e.retry, "{e}");
+        // An out-of-range setting: the same every time.
+        let e = run("validation", json!({ "recruitment_exponent": 5 }), &garbage);
+        assert!(
+            !e.retry && e.message.contains("recruitment_exponent"),
+            "{e}"
+        );
+        // A file the worker cannot read right now (I/O): retried, and not cached.
+        let missing = dir.path().join("missing.c3d");
+        let e = run("validation", json!({}), &missing);
+        assert!(e.retry && e.message.contains("missing.c3d"), "{e}");
+        std::fs::copy(&garbage, &missing).unwrap();
+        let e = run("validation", json!({}), &missing);
+        assert!(
+            !e.retry,
+            "after the file appeared, its content decides: {e}"
+        );
+        // What this build cannot do — another build may: retried.
+        let e = run("systematic", json!({}), &garbage);
+        assert!(e.retry && e.message.contains("systematic"), "{e}");
+        let e = run(
+            "validation",
+            json!({ "friction_model": "sphere" }),
+            &garbage,
+        );
+        assert!(e.retry && e.message.contains("sphere"), "{e}");
     }
 }

@@ -104,7 +104,7 @@ pub fn job_settings(spec: &Value, params: &Value) -> Result<PipelineSettings> {
         }
     }
     let s: PipelineSettings = serde_json::from_value(base)
-        .map_err(|e| Error::Input(format!("pipeline settings of this job: {e}")))?;
+        .map_err(|e| Error::Unsupported(format!("pipeline settings of this job: {e}")))?;
     s.validate()?;
     Ok(s)
 }
@@ -590,7 +590,7 @@ pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
             let ctx = cache.get(job, &settings)?;
             foot_posture_job(&ctx, &settings, &job.params, baseline)
         }
-        other => Err(Error::Job(format!(
+        other => Err(Error::Unsupported(format!(
             "study kind `{other}` needs the IMU simulation and EKF tracking stages, which this worker build does not have yet"
         ))),
     }
