@@ -404,6 +404,15 @@ fn validate_setting_axes(spec: &StudySpec, g: &Grid, file: &str, own: &[&str]) -
     }
     for (i, a) in g.axis.iter().enumerate() {
         if own.contains(&a.name.as_str()) {
+            // The kind's own parameters are angles: numbers.
+            if let Some(v) = axis_values(a, file, i)?.iter().find(|v| !v.is_number()) {
+                return Err(spec_err(
+                    file,
+                    &format!("grid.axis[{i}] ({}).values", a.name),
+                    v,
+                    "must be numbers",
+                ));
+            }
             continue;
         }
         let field = format!("grid.axis[{i}].name");
@@ -423,13 +432,22 @@ fn validate_setting_axes(spec: &StudySpec, g: &Grid, file: &str, own: &[&str]) -
                 ),
             ));
         }
-        for v in axis_values(a, file, i)? {
+        // A hand-written list is checked value by value; a min/max/step range by its ends
+        // and first step (the settings' checks are ranges and integrality), so that a
+        // long range costs no more than a short one.
+        let values = axis_values(a, file, i)?;
+        let probe: Vec<&Value> = if a.values.is_some() || values.len() <= 3 {
+            values.iter().collect()
+        } else {
+            vec![&values[0], &values[1], &values[values.len() - 1]]
+        };
+        for v in probe {
             let params = json!({ a.name.clone(): v.clone() });
             i2s_worker::pipeline::job_settings(&base, &params).map_err(|e| {
                 spec_err(
                     file,
                     &format!("grid.axis[{i}] ({}).values", a.name),
-                    &v,
+                    v,
                     &e.to_string(),
                 )
             })?;
@@ -983,5 +1001,36 @@ values = ["anterior", "lateral"]
             "{apf}{sev}[[grid.axis]]\nname = \"tilt\"\nvalues = [1]\n"
         )));
         assert!(e.contains("grid.axis[2].name") && e.contains("tilt"), "{e}");
+        let sev_words = "[[grid.axis]]\nname = \"sev_deg\"\nvalues = [\"x\"]\n";
+        let e = err(&posture(&format!("{apf}{sev_words}")));
+        assert!(
+            e.contains("grid.axis[1] (sev_deg).values") && e.contains("numbers"),
+            "{e}"
+        );
+        // A marker set this build does not ship, in [pipeline] or on an axis.
+        let e = err(&format!(
+            "{}[pipeline]\nmarker_set = \"nonexistent\"\n",
+            validation("friction_model", r#"["cone"]"#)
+        ));
+        assert!(e.contains("marker_set") && e.contains("nonexistent"), "{e}");
+        let e = err(&validation(
+            "marker_set",
+            r#"["plug_in_gait_lower_body", "nonexistent"]"#,
+        ));
+        assert!(
+            e.contains("grid.axis[0] (marker_set).values") && e.contains("nonexistent"),
+            "{e}"
+        );
+        // A long range is checked by its ends and first step: a non-integer step of an
+        // integer setting is refused.
+        let range = |step: &str| {
+            format!(
+                "name = \"v\"\nseed = 1\nkind = \"validation\"\ntrials = [\"a.c3d\"]\n\
+                 [[grid.axis]]\nname = \"max_gap_frames\"\nmin = 0\nmax = 100000\nstep = {step}\n"
+            )
+        };
+        let e = err(&range("0.5"));
+        assert!(e.contains("max_gap_frames") && e.contains("0.5"), "{e}");
+        assert!(parse_spec(&range("1"), "v.toml").is_ok());
     }
 }

@@ -199,6 +199,16 @@ impl PipelineSettings {
                 "must name a marker set",
             ));
         }
+        if !crate::trial::markerset::BUILTIN.contains(&self.marker_set.as_str()) {
+            return Err(Error::setting(
+                &f("marker_set"),
+                format!("{:?}", self.marker_set),
+                format!(
+                    "no built-in marker set of that name (have: {})",
+                    crate::trial::markerset::BUILTIN.join(", ")
+                ),
+            ));
+        }
         positive(&f("filter_cutoff_hz"), self.filter_cutoff_hz)?;
         positive(&f("plate_threshold_n"), self.plate_threshold_n)?;
         positive(&f("foot_marker_weight"), self.foot_marker_weight)?;
