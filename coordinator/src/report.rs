@@ -226,9 +226,11 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
         let _ = writeln!(
             s,
             "\n\"of e_R: from single support\" is the part of e_R from the frames where the other foot has no \
-             contact and no residual acts: there the equations of motion alone fix the foot's wrench, so no \
-             recruitment or contact setting changes it (e_R² = that² + the part from the frames the recruitment \
-             shares between the feet)."
+             active contact point and no residual acts: in such a frame the equations of motion alone fix the \
+             foot's wrench, whatever the recruitment (which frames qualify depends on the contact settings). Per \
+             foot e_R² = that² + the part from the frames the recruitment shares between the feet, so per foot it \
+             is a lower bound of e_R; the rows show means over the feet (and trials), still lower bounds of the \
+             mean e_R."
         );
     }
     if rows.iter().any(|r| r.metrics.contains_key("eR_whole_fx")) {
@@ -498,6 +500,10 @@ mod tests {
                     };
                     r.metrics.insert(format!("eRsingle_{c}"), Some(v));
                 }
+                for c in &COMPONENTS[..3] {
+                    r.metrics.insert(format!("r_whole_{c}"), Some(0.9));
+                    r.metrics.insert(format!("eR_whole_{c}"), Some(0.12));
+                }
                 r
             })
             .collect();
@@ -510,5 +516,13 @@ mod tests {
         // Mz column of the mean: (0.03 + 0.06 + 0.09) / 3 = 0.060.
         assert!(lines[3].ends_with("  0.060"), "{}", lines[3]);
         assert!(t.contains("equations of motion alone"), "{t}");
+        let whole: Vec<&str> = t
+            .lines()
+            .filter(|l| l.starts_with("  whole body (sum of feet)"))
+            .collect();
+        assert_eq!(whole.len(), 6, "{t}");
+        // Force columns only: three values, no moment columns.
+        assert!(whole[1].ends_with("  0.120  0.120  0.120"), "{}", whole[1]);
+        assert!(t.contains("the plates' sum"), "{t}");
     }
 }

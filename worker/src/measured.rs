@@ -274,7 +274,8 @@ pub fn whole_body_frames(trial: &Trial, feet: &FootForces, grid: &ReferenceGrid)
 }
 
 /// The whole ground reaction force the plates measure per frame (lab frame, N; the sum
-/// over the feet), where they measure all of it ([`whole_body_frames`]).
+/// over every plate — also a plate below the load threshold or assigned to no foot, as
+/// at the edges of a contact), where they measure all of it ([`whole_body_frames`]).
 pub fn whole_body_force(
     trial: &Trial,
     feet: &FootForces,
@@ -284,7 +285,16 @@ pub fn whole_body_force(
         .into_iter()
         .enumerate()
         .map(|(k, all)| {
-            all.then(|| std::array::from_fn(|c| feet.left[k].force[c] + feet.right[k].force[c]))
+            all.then(|| {
+                std::array::from_fn(|c| {
+                    feet.plates
+                        .iter()
+                        .filter_map(|p| p.force.get(k))
+                        .map(|f| f[c])
+                        .filter(|v| v.is_finite())
+                        .sum()
+                })
+            })
         })
         .collect()
 }

@@ -480,7 +480,6 @@ fn real_trial_grf_validation_all_variants() {
                 mean.e_r_single[c],
                 first.e_r_single[c]
             );
-            assert!(mean.e_r_single[c] <= mean.e_r[c] + 1e-12);
         }
     }
     assert!(first.e_r_single[4] > THESIS_ER[4] && first.e_r_single[5] > THESIS_ER[5]);

@@ -30,10 +30,12 @@ pub struct ComponentStats {
     /// RMSE / range of measured.
     pub e_r: [f64; 6],
     /// The part of `e_r` from the single-support frames — the other foot has no active
-    /// contact point and no residual actuator acts, so the equations of motion alone fix
-    /// this foot's wrench and no recruitment setting can change it: `e_r² = e_r_single² +
-    /// (the rest)²`, both over all `n` frames and the same measured range. What remains
-    /// is from the frames where the recruitment shares the load between the feet.
+    /// contact point and no residual actuator acts, so in such a frame the equations of
+    /// motion alone fix this foot's wrench, whatever the recruitment (which frames
+    /// qualify depends on the contact settings): per foot `e_r² = e_r_single² + (the
+    /// rest)²`, both over all `n` frames and the same measured range, so a lower bound of
+    /// `e_r`. What remains is from the frames where the recruitment shares the load
+    /// between the feet. For the mean over feet it is the mean of the per-foot parts.
     pub e_r_single: [f64; 6],
     /// Frames used.
     pub n: usize,

@@ -30,6 +30,9 @@
 //!   lengths not given by markers are the table's mean lengths scaled by stature S / S_ref
 //!   (S_ref = 1.77 m male, 1.61 m female, the approximate mean statures of the source
 //!   samples).
+//! - Optional [`MassConvention::Winter2009`]: the same geometry (CoM positions, radii of
+//!   gyration) with Winter 2009's (Dempster's) mass fractions, one table for both sexes
+//!   ([`winter_fraction`]).
 //! - Optional [`MassConvention::PlugInGait`] ([`plug_in_gait_inertias`]): Dempster masses
 //!   and Plug-in-Gait CoM positions for every segment (thorax on PiG's thorax axis through
 //!   CLAV), only to compare the whole-body CoM with Vicon's `CentreOfMass`; Dumas stays the
