@@ -136,6 +136,8 @@ pub struct RunSummary {
     pub rows: Vec<queue::ExportRow>,
     pub results_csv: PathBuf,
     pub results_json: PathBuf,
+    /// SVG plots written next to them ([`crate::plots`]).
+    pub plots: Vec<PathBuf>,
 }
 
 /// `run STUDY.toml`: serve, submit, start local workers, show progress, export results
@@ -231,12 +233,20 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             source: e,
         })?;
     }
+    // Plots: the validation curves need the artifacts (one per job, small).
+    let with_artifacts = if info.kind == "validation" {
+        srv.queue.export(&name, true).await?
+    } else {
+        rows.clone()
+    };
+    let plots = crate::plots::study_plots(&info.kind, &with_artifacts, &out.join("plots"))?;
     srv.stop().await;
     Ok(RunSummary {
         study: info,
         rows,
         results_csv: csv,
         results_json: json,
+        plots,
     })
 }
 

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod export;
+pub mod plots;
 pub mod queue;
 pub mod report;
 pub mod server;

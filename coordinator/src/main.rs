@@ -1,6 +1,6 @@
 //! `coordinator`: run, serve, submit, status, cancel, export, check-trial, bench-queue.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Duration;
@@ -95,6 +95,10 @@ enum Cmd {
         /// Also write every job's artifact into this folder.
         #[arg(long)]
         artifacts: Option<PathBuf>,
+        /// Also write the study's SVG plots into this folder (validation: predicted vs
+        /// measured curves per job; foot posture: heat maps over the offsets).
+        #[arg(long)]
+        plots: Option<PathBuf>,
     },
     /// Check a trial before a study: subject, markers, plates, contacts, IK residuals and
     /// the comparisons with the file's own Vicon outputs.
@@ -197,6 +201,13 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 s.results_csv.display(),
                 s.results_json.display()
             );
+            if let Some(first) = s.plots.first() {
+                println!(
+                    "plots: {} SVG files in {}",
+                    s.plots.len(),
+                    first.parent().unwrap_or(Path::new(".")).display()
+                );
+            }
             println!(
                 "export again with: coordinator export {} --db {} --format csv|json",
                 s.study.name,
@@ -283,9 +294,10 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             format,
             out,
             artifacts,
+            plots,
         } => {
             let pool = queue::open_read_only(&db).await?;
-            let rows = queue::export(&pool, &study, artifacts.is_some()).await?;
+            let rows = queue::export(&pool, &study, artifacts.is_some() || plots.is_some()).await?;
             let text = match format {
                 Format::Csv => export::to_csv(&rows),
                 Format::Json => export::to_json(&rows),
@@ -299,6 +311,15 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             if let Some(dir) = artifacts {
                 let n = export::write_artifacts(&rows, &dir)?;
                 eprintln!("wrote {n} artifacts to {}", dir.display());
+            }
+            if let Some(dir) = plots {
+                let kind = queue::status(&pool, Some(&study))
+                    .await?
+                    .first()
+                    .map(|s| s.kind.clone())
+                    .unwrap_or_default();
+                let files = i2s_coordinator::plots::study_plots(&kind, &rows, &dir)?;
+                eprintln!("wrote {} plots to {}", files.len(), dir.display());
             }
             Ok(ExitCode::SUCCESS)
         }

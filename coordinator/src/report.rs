@@ -26,7 +26,7 @@ pub const THESIS_TABLE_4_1: ([f64; 6], [f64; 6]) = (
 
 /// `name=value` of a job's parameters; `trial` only if `with_trial` (several trials) or
 /// it is the only one.
-fn label_with(params: &Value, with_trial: bool) -> String {
+pub(crate) fn label_with(params: &Value, with_trial: bool) -> String {
     params
         .as_object()
         .map(|o| {

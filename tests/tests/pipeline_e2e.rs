@@ -28,6 +28,21 @@ async fn validation_study_runs_end_to_end_with_artifacts() {
         .await
         .unwrap();
     assert_eq!(s.study.count("done"), 6, "{:?}", s.study);
+    // One SVG of predicted vs measured curves per job, next to the results.
+    assert_eq!(s.plots.len(), 6, "{:?}", s.plots);
+    for p in &s.plots {
+        assert!(
+            p.starts_with(dir.path().join("out").join("plots")),
+            "{}",
+            p.display()
+        );
+        let svg = std::fs::read_to_string(p).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains("Fz / BW"),
+            "{}",
+            p.display()
+        );
+    }
     let pool = queue::open_read_only(&db).await.unwrap();
     let rows = queue::export(&pool, "validation", true).await.unwrap();
     let mut variants = std::collections::BTreeSet::new();
