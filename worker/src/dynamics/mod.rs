@@ -199,6 +199,19 @@ pub struct FrameResult {
     pub reactions: Option<Vec<reactions::JointReaction>>,
 }
 
+impl FrameResult {
+    /// Solved without pelvis residual actuators: the contact forces alone balance the
+    /// equations of motion.
+    pub fn residual_free(&self) -> bool {
+        self.solver.status.ok()
+            && self
+                .residual_force_n
+                .iter()
+                .chain(&self.residual_moment_nm)
+                .all(|v| *v == 0.0)
+    }
+}
+
 /// Force at one active contact point.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ContactForce {

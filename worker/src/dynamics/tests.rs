@@ -758,12 +758,7 @@ fn real_trial_sum_of_feet_is_the_com_acceleration() {
     let mut worst: f64 = 0.0;
     for k in 2..q.len() - 2 {
         let f = &res.frames[k];
-        let residual = f
-            .residual_force_n
-            .iter()
-            .chain(&f.residual_moment_nm)
-            .any(|v| *v != 0.0);
-        if !f.solver.status.ok() || residual {
+        if !f.residual_free() {
             continue;
         }
         let a = (com[k + 1] - 2.0 * com[k] + com[k - 1]) / (h * h);

@@ -81,12 +81,7 @@ pub fn compare_whole_body(
         let Some(Some(meas)) = measured.get(k) else {
             continue;
         };
-        let residual = fr
-            .residual_force_n
-            .iter()
-            .chain(&fr.residual_moment_nm)
-            .any(|v| *v != 0.0);
-        if !fr.solver.status.ok() || residual {
+        if !fr.residual_free() {
             continue;
         }
         let pred: Vector3<f64> = fr.feet.iter().map(|f| Vector3::from(f.force_world_n)).sum();
@@ -177,14 +172,7 @@ pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> Valid
                 continue;
             };
             let pred = &fr.feet[fi];
-            single.push(
-                fr.feet[1 - fi].active_points == 0
-                    && fr
-                        .residual_force_n
-                        .iter()
-                        .chain(&fr.residual_moment_nm)
-                        .all(|v| *v == 0.0),
-            );
+            single.push(fr.feet[1 - fi].active_points == 0 && fr.residual_free());
             for c in 0..3 {
                 p[c].push(pred.force[c]);
                 m[c].push(mo.force[c]);
