@@ -29,6 +29,10 @@ pub struct CheckReport {
     /// ([`crate::measured::plate_mass`]), if the trial has a stretch with every foot on
     /// a plate or in the air.
     pub plate_mass: Option<crate::measured::PlateMass>,
+    /// The whole-body reaction the kinematics demand against the plates' sum
+    /// ([`crate::measured::kinematics_vs_plates`]): how far any prediction from these
+    /// kinematics can agree with the plates.
+    pub kinematics_vs_plates: Option<crate::measured::KinematicsVsPlates>,
 }
 
 /// Whole-body CoM against a reference CoM series.
@@ -266,6 +270,11 @@ pub fn check_trial(
     let ctx = crate::pipeline::TrialContext::build(bytes, source, settings, mass_kg, height_m)?;
     let moments = ctx.measured_force_moments()?;
     let plate_mass = ctx.plate_mass;
+    let kinematics_vs_plates = crate::measured::kinematics_vs_plates(
+        &ctx.reference,
+        ctx.trial.marker_rate_hz,
+        &ctx.whole_body,
+    );
     let crate::pipeline::TrialContext {
         trial, reference, ..
     } = ctx;
@@ -303,6 +312,7 @@ pub fn check_trial(
             moments,
             com_plug_in_gait,
             plate_mass,
+            kinematics_vs_plates,
         },
         trial,
         reference,
@@ -370,6 +380,12 @@ impl CheckResult {
                     xyz[2] * 100.0
                 ));
             }
+        }
+        if let Some(k) = &self.report.kinematics_vs_plates {
+            s.push_str(&format!(
+                "  whole-body reaction the kinematics demand, m(a_CoM − g) (arms rigid in the HAT), vs the plates' sum ({} frames with the whole reaction on plates): r Fx {:.3} Fy {:.3} Fz {:.3}, e_R {:.3} {:.3} {:.3} — what the feet of any prediction from these kinematics sum to\n",
+                k.frames, k.r[0], k.r[1], k.r[2], k.e_r[0], k.e_r[1], k.e_r[2]
+            ));
         }
         match &self.report.plate_mass {
             Some(p) => s.push_str(&format!(
@@ -493,6 +509,18 @@ mod tests {
         assert!(
             json["trial"]["plates"].is_array() && json["ik"]["residuals"]["mean_rms"].is_number()
         );
+        // Kinematics against plates, before any prediction (measured on this walk:
+        // 104 frames, r .951 .956 .832): horizontal forces agree well, the vertical less
+        // (the heel-strike peaks the 5 Hz kinematics smooth away).
+        let k = r
+            .report
+            .kinematics_vs_plates
+            .as_ref()
+            .expect("whole-body frames");
+        assert!(k.frames >= 90, "{k:?}");
+        assert!(k.r[0] > 0.93 && k.r[1] > 0.93 && k.r[2] > 0.8, "{k:?}");
+        assert!(k.r[2] < 0.9, "the vertical is the weak one here: {k:?}");
+        assert!(json["kinematics_vs_plates"]["e_r"].is_array());
         for (name, csv) in r.csv_files() {
             let mut lines = csv.lines();
             let header = lines.next().unwrap();

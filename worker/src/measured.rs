@@ -299,6 +299,59 @@ pub fn whole_body_force(
         .collect()
 }
 
+/// The whole-body ground reaction the kinematics demand — m·(a_CoM − g), the CoM
+/// acceleration by central differences of the reference model's CoM (arms rigid in the
+/// HAT) — against the plates' sum ([`whole_body_force`]): how well a trial's markers and
+/// its plates agree before any prediction, in the progression frame, / body weight.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct KinematicsVsPlates {
+    /// Pearson r of Fx Fy Fz.
+    pub r: [f64; 3],
+    /// e_R of Fx Fy Fz.
+    pub e_r: [f64; 3],
+    /// Frames compared.
+    pub frames: usize,
+}
+
+/// [`KinematicsVsPlates`] of `reference` (frames at `rate_hz`) against `whole_body`;
+/// `None` with fewer than 10 comparable frames.
+pub fn kinematics_vs_plates(
+    reference: &Reference,
+    rate_hz: f64,
+    whole_body: &[Option<[f64; 3]>],
+) -> Option<KinematicsVsPlates> {
+    let model = &reference.model;
+    let q = &reference.ik.q_filtered;
+    if q.len() < 3 || rate_hz.is_nan() || rate_hz <= 0.0 {
+        return None;
+    }
+    let com: Vec<Vector3<f64>> = q.iter().map(|q| model.com(&model.forward(q))).collect();
+    let mass: f64 = model.inertia.iter().map(|b| b.mass).sum();
+    let bw = mass * GRAVITY;
+    let ex = crate::dynamics::progression_direction(model, q);
+    let axes = [ex, Vector3::z().cross(&ex), Vector3::z()];
+    let mut p: [Vec<f64>; 3] = Default::default();
+    let mut m: [Vec<f64>; 3] = Default::default();
+    for k in 1..q.len() - 1 {
+        let Some(Some(meas)) = whole_body.get(k) else {
+            continue;
+        };
+        let a = (com[k + 1] - 2.0 * com[k] + com[k - 1]) * (rate_hz * rate_hz);
+        let need = (a + Vector3::new(0.0, 0.0, GRAVITY)) * mass;
+        let meas = Vector3::from(*meas);
+        for c in 0..3 {
+            p[c].push(need.dot(&axes[c]) / bw);
+            m[c].push(meas.dot(&axes[c]) / bw);
+        }
+    }
+    let frames = p[0].len();
+    (frames >= 10).then(|| KinematicsVsPlates {
+        r: std::array::from_fn(|c| crate::dynamics::validate::pearson(&p[c], &m[c])),
+        e_r: std::array::from_fn(|c| crate::dynamics::validate::relative_rmse(&p[c], &m[c])),
+        frames,
+    })
+}
+
 /// The body mass the plates weigh (module docs: the frames are those where each foot is
 /// on a plate — with no loadable contact point off the plates — or certainly in the air,
 /// see [`in_air`]); `None` without a long enough
