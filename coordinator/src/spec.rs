@@ -960,6 +960,24 @@ values = ["anterior", "lateral"]
         );
     }
 
+    /// Every study the repository ships parses and validates (its trial files are only
+    /// needed at submission).
+    #[test]
+    fn shipped_studies_are_valid() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../studies");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                parse_spec(&text, &p.display().to_string())
+                    .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 4, "{n} studies in {}", dir.display());
+    }
+
     #[test]
     fn validation_and_foot_posture_axes_must_be_read() {
         let validation = |axis: &str, values: &str| {
