@@ -211,7 +211,9 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             tracing::warn!("local worker: {e}");
         }
     }
-    let rows = srv.queue.export(&name, false).await?;
+    // Validation plots draw each job's curves artifact (one per job, small).
+    let with_artifacts = info.kind == "validation";
+    let mut rows = srv.queue.export(&name, with_artifacts).await?;
     let out = opts.out_dir.clone().unwrap_or_else(|| {
         opts.db
             .parent()
@@ -233,13 +235,17 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             source: e,
         })?;
     }
-    // Plots: the validation curves need the artifacts (one per job, small).
-    let with_artifacts = if info.kind == "validation" {
-        srv.queue.export(&name, true).await?
-    } else {
-        rows.clone()
-    };
-    let plots = crate::plots::study_plots(&info.kind, &with_artifacts, &out.join("plots"))?;
+    // Plots are a by-product: failing to draw them loses nothing else.
+    let plots =
+        crate::plots::study_plots(&info.kind, &rows, &out.join("plots")).unwrap_or_else(|e| {
+            tracing::warn!("plots not written: {e}");
+            Vec::new()
+        });
+    if with_artifacts {
+        for r in &mut rows {
+            r.artifact = None;
+        }
+    }
     srv.stop().await;
     Ok(RunSummary {
         study: info,

@@ -297,7 +297,14 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             plots,
         } => {
             let pool = queue::open_read_only(&db).await?;
-            let rows = queue::export(&pool, &study, artifacts.is_some() || plots.is_some()).await?;
+            let kind = queue::status(&pool, Some(&study))
+                .await?
+                .first()
+                .map(|s| s.kind.clone())
+                .unwrap_or_default();
+            // Only the validation plots read the artifacts.
+            let need_artifacts = artifacts.is_some() || (plots.is_some() && kind == "validation");
+            let rows = queue::export(&pool, &study, need_artifacts).await?;
             let text = match format {
                 Format::Csv => export::to_csv(&rows),
                 Format::Json => export::to_json(&rows),
@@ -313,13 +320,12 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 eprintln!("wrote {n} artifacts to {}", dir.display());
             }
             if let Some(dir) = plots {
-                let kind = queue::status(&pool, Some(&study))
-                    .await?
-                    .first()
-                    .map(|s| s.kind.clone())
-                    .unwrap_or_default();
                 let files = i2s_coordinator::plots::study_plots(&kind, &rows, &dir)?;
-                eprintln!("wrote {} plots to {}", files.len(), dir.display());
+                if files.is_empty() {
+                    eprintln!("no plots for a `{kind}` study");
+                } else {
+                    eprintln!("wrote {} plots to {}", files.len(), dir.display());
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -111,11 +111,23 @@ fn finite_range<'a>(values: impl Iterator<Item = &'a f64>) -> Option<(f64, f64)>
 }
 
 /// One job's predicted vs measured reactions (the validation artifact) as an SVG of six
-/// panels. Returns false (nothing written) when the table lacks the time column.
-pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<bool> {
+/// panels; returns the number of line runs drawn (a NaN gap splits a series), 0 — and
+/// nothing written — when the table has no time column or none of the series.
+pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<usize> {
     let Some(t) = table.column("time_s") else {
-        return Ok(false);
+        return Ok(0);
     };
+    let has_series = COMPONENTS.iter().any(|(c, _)| {
+        ["pred", "meas"].iter().any(|k| {
+            ["right", "left"]
+                .iter()
+                .any(|s| table.column(&format!("{k}_{c}_{s}")).is_some())
+        })
+    });
+    if !has_series || table.rows.is_empty() {
+        return Ok(0);
+    }
+    let mut runs = 0;
     let root = SVGBackend::new(path, (1200, 720)).into_drawing_area();
     let e = draw_err(path);
     root.fill(&WHITE).map_err(&e)?;
@@ -138,10 +150,10 @@ pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<bool> {
         })
         .collect();
         // One legend, on the first panel.
-        panel(area, label, &t, &series, *c == "fx").map_err(&e)?;
+        runs += panel(area, label, &t, &series, *c == "fx").map_err(&e)?;
     }
     root.present().map_err(&e)?;
-    Ok(true)
+    Ok(runs)
 }
 
 type DrawResult<T> = std::result::Result<T, DrawingAreaErrorKind<std::io::Error>>;
@@ -152,7 +164,8 @@ fn panel(
     t: &[f64],
     series: &[(String, RGBColor, bool, Vec<f64>)],
     legend: bool,
-) -> DrawResult<()> {
+) -> DrawResult<usize> {
+    let mut runs = 0;
     let x = finite_range(t.iter()).unwrap_or((0.0, 1.0));
     let y = finite_range(series.iter().flat_map(|s| s.3.iter())).unwrap_or((-1.0, 1.0));
     let mut chart = ChartBuilder::on(area)
@@ -173,10 +186,16 @@ fn panel(
         let style = if *solid {
             colour.stroke_width(1)
         } else {
-            RGBColor(colour.0 / 2, colour.1 / 2, colour.2 / 2).stroke_width(2)
+            RGBColor(
+                (colour.0 as f64 * 0.7) as u8,
+                (colour.1 as f64 * 0.7) as u8,
+                (colour.2 as f64 * 0.7) as u8,
+            )
+            .stroke_width(2)
         };
         let mut first = true;
         for seg in segments(t, ys) {
+            runs += 1;
             let drawn = if *solid {
                 chart.draw_series(LineSeries::new(seg, style))?
             } else {
@@ -199,16 +218,19 @@ fn panel(
             .label_font(("sans-serif", 11))
             .draw()?;
     }
-    Ok(())
+    Ok(runs)
 }
 
-/// A heat map of `metric` over the grid of `x_param` × `y_param` (one cell per done
-/// job; missing cells blank). Returns false when no job has all three values.
+/// A heat map of `metric` over the grid of `x_param` × `y_param`, one cell per done job
+/// (missing cells blank), drawn by grid index so that uneven steps keep their cells
+/// apart. `rows` must share every other parameter ([`study_plots`] groups them).
+/// Returns false when no job has all three values.
 pub fn heat_map(
-    rows: &[ExportRow],
+    rows: &[&ExportRow],
     x_param: &str,
     y_param: &str,
     metric: &str,
+    title: &str,
     path: &Path,
 ) -> Result<bool> {
     let mut cells: BTreeMap<(i64, i64), f64> = BTreeMap::new();
@@ -235,52 +257,52 @@ pub fn heat_map(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
             (l.min(v), h.max(v))
         });
+    // A flat map still gets a readable colour bar.
+    let (bar_lo, bar_hi) = if hi - lo > 1e-9 * lo.abs().max(1.0) {
+        (lo, hi)
+    } else {
+        (lo - 0.5, hi + 0.5)
+    };
     let e = draw_err(path);
     let root = SVGBackend::new(path, (780, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
     let (plot, bar) = root.split_horizontally(660);
-    let half = |v: &[i64], k: usize| {
-        let d = if v.len() > 1 {
-            (v[1] - v[0]) as f64 / 2e6
+    let value = |v: &[i64], i: f64| {
+        let k = i.round();
+        if k >= 0.0 && (k as usize) < v.len() && (i - k).abs() < 1e-6 {
+            format!("{}", v[k as usize] as f64 / 1e6)
         } else {
-            0.5
-        };
-        (v[0] as f64 / 1e6 - d, v[v.len() - 1] as f64 / 1e6 + d, k)
+            String::new()
+        }
     };
-    let (x0, x1, _) = half(&xs, 0);
-    let (y0, y1, _) = half(&ys, 1);
+    let (nx, ny) = (xs.len() as f64, ys.len() as f64);
     let mut chart = ChartBuilder::on(&plot)
         .caption(
-            format!("{metric} over {x_param} × {y_param} (range {lo:.3} … {hi:.3})"),
+            format!("{title} (range {lo:.3} … {hi:.3})"),
             ("sans-serif", 16),
         )
         .margin(10)
         .x_label_area_size(36)
         .y_label_area_size(48)
-        .build_cartesian_2d(x0..x1, y0..y1)
+        .build_cartesian_2d(-0.5..nx - 0.5, -0.5..ny - 0.5)
         .map_err(&e)?;
     chart
         .configure_mesh()
         .disable_mesh()
         .x_desc(x_param)
         .y_desc(y_param)
+        .x_labels(xs.len().min(13))
+        .y_labels(ys.len().min(13))
+        .x_label_formatter(&|i| value(&xs, *i))
+        .y_label_formatter(&|i| value(&ys, *i))
         .draw()
         .map_err(&e)?;
-    let dx = if xs.len() > 1 {
-        (xs[1] - xs[0]) as f64 / 2e6
-    } else {
-        0.5
-    };
-    let dy = if ys.len() > 1 {
-        (ys[1] - ys[0]) as f64 / 2e6
-    } else {
-        0.5
-    };
+    let index = |v: &[i64], k: i64| v.binary_search(&k).unwrap_or(0) as f64;
     chart
         .draw_series(cells.iter().map(|(&(x, y), &v)| {
-            let (x, y) = (x as f64 / 1e6, y as f64 / 1e6);
+            let (i, j) = (index(&xs, x), index(&ys, y));
             Rectangle::new(
-                [(x - dx, y - dy), (x + dx, y + dy)],
+                [(i - 0.5, j - 0.5), (i + 0.5, j + 0.5)],
                 colour(v, lo, hi).filled(),
             )
         }))
@@ -291,7 +313,7 @@ pub fn heat_map(
         .margin_bottom(46)
         .margin_right(20)
         .y_label_area_size(56)
-        .build_cartesian_2d(0.0..1.0, lo..hi.max(lo + 1e-12))
+        .build_cartesian_2d(0.0..1.0, bar_lo..bar_hi)
         .map_err(&e)?;
     cb.configure_mesh()
         .disable_mesh()
@@ -302,8 +324,8 @@ pub fn heat_map(
         .map_err(&e)?;
     let steps = 64;
     cb.draw_series((0..steps).map(|k| {
-        let a = lo + (hi - lo) * k as f64 / steps as f64;
-        let b = lo + (hi - lo) * (k + 1) as f64 / steps as f64;
+        let a = bar_lo + (bar_hi - bar_lo) * k as f64 / steps as f64;
+        let b = bar_lo + (bar_hi - bar_lo) * (k + 1) as f64 / steps as f64;
         Rectangle::new([(0.0, a), (1.0, b)], colour(a, lo, hi).filled())
     }))
     .map_err(&e)?;
@@ -339,8 +361,10 @@ fn colour(v: f64, lo: f64, hi: f64) -> RGBColor {
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
 
-/// Plots of a study's results into `dir` (created); returns the files written.
-/// `rows` need their artifacts for the validation curves.
+/// Plots of a study's results into `dir` (created); returns the files written. `rows`
+/// need their artifacts for the validation curves. A job whose plot cannot be drawn
+/// (an unreadable artifact) is skipped with a warning: plots are a by-product, never a
+/// reason to lose a study's other results.
 pub fn study_plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
     let mk = |dir: &Path| {
@@ -353,11 +377,16 @@ pub fn study_plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<Pat
         "validation" => {
             for r in rows.iter().filter(|r| r.status == "done") {
                 let Some(bytes) = &r.artifact else { continue };
-                let Ok(text) = std::str::from_utf8(bytes) else {
-                    continue;
+                let table = match std::str::from_utf8(bytes)
+                    .map_err(|e| e.to_string())
+                    .and_then(Table::parse)
+                {
+                    Ok(t) => t,
+                    Err(why) => {
+                        tracing::warn!(job = r.index, "no plot: artifact unreadable: {why}");
+                        continue;
+                    }
                 };
-                let table = Table::parse(text)
-                    .map_err(|why| Error::Spec(format!("artifact of job {}: {why}", r.index)))?;
                 mk(dir)?;
                 let path = dir.join(format!("grf_job_{:06}.svg", r.index));
                 let title = format!(
@@ -370,17 +399,52 @@ pub fn study_plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<Pat
                         .flatten()
                         .map_or("–".into(), |v| format!("{v:.3}"))
                 );
-                if grf_curves(&table, &title, &path)? {
+                if grf_curves(&table, &title, &path)? > 0 {
                     written.push(path);
+                } else {
+                    tracing::warn!(job = r.index, "no plot: artifact has no curves");
                 }
             }
         }
         "foot_posture" => {
-            for m in FOOT_POSTURE_METRICS {
-                mk(dir)?;
-                let path = dir.join(format!("foot_posture_{m}.svg"));
-                if heat_map(rows, "apf_deg", "sev_deg", m, &path)? {
-                    written.push(path);
+            // One map per combination of the other parameters (e.g. a swept setting).
+            let mut groups: Vec<(String, Vec<&ExportRow>)> = Vec::new();
+            let sample = |r: &&ExportRow| {
+                !r.baseline
+                    && r.params.get("apf_deg").is_some()
+                    && r.params.get("sev_deg").is_some()
+            };
+            for r in rows.iter().filter(sample) {
+                let mut p = r.params.clone();
+                if let Some(o) = p.as_object_mut() {
+                    o.remove("apf_deg");
+                    o.remove("sev_deg");
+                }
+                let key = crate::report::label_with(&p, true);
+                match groups.iter_mut().find(|(k, _)| *k == key) {
+                    Some((_, g)) => g.push(r),
+                    None => groups.push((key, vec![r])),
+                }
+            }
+            let several = groups.len() > 1;
+            for (gi, (key, group)) in groups.iter().enumerate() {
+                for m in FOOT_POSTURE_METRICS {
+                    mk(dir)?;
+                    let (name, title) = if several {
+                        (
+                            format!("foot_posture_{m}_{}.svg", gi + 1),
+                            format!("{m} over apf_deg × sev_deg, {key}"),
+                        )
+                    } else {
+                        (
+                            format!("foot_posture_{m}.svg"),
+                            format!("{m} over apf_deg × sev_deg"),
+                        )
+                    };
+                    let path = dir.join(name);
+                    if heat_map(group, "apf_deg", "sev_deg", m, &title, &path)? {
+                        written.push(path);
+                    }
                 }
             }
         }
@@ -458,9 +522,22 @@ mod tests {
                 .collect();
             text += &format!("{t},{}\n", v.join(","));
         }
+        // Every series drawn: 12 predicted runs, 12 measured split by their gap into 24.
+        let table = Table::parse(&text).unwrap();
+        let runs = grf_curves(&table, "t", &dir.path().join("direct.svg")).unwrap();
+        assert_eq!(runs, 36);
+        // A table without the curves draws nothing.
+        let empty = Table::parse("time_s,x\n0,1\n").unwrap();
+        assert_eq!(
+            grf_curves(&empty, "t", &dir.path().join("none.svg")).unwrap(),
+            0
+        );
         let mut r = row(3, json!({"friction_model": "cone"}), &[("r_fz", 0.97)]);
         r.artifact = Some(text.into_bytes());
-        let files = study_plots("validation", &[r], dir.path()).unwrap();
+        // An unreadable artifact is skipped, not an error.
+        let mut bad = row(4, json!({"friction_model": "pyramid"}), &[]);
+        bad.artifact = Some(b"time_s,a\n1,2,3\n".to_vec());
+        let files = study_plots("validation", &[r, bad], dir.path()).unwrap();
         assert_eq!(files.len(), 1);
         let svg = std::fs::read_to_string(&files[0]).unwrap();
         assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
@@ -468,10 +545,6 @@ mod tests {
             assert!(svg.contains(label), "{label}");
         }
         assert!(svg.contains("friction_model=cone") && svg.contains("0.970"));
-        // 12 series; the measured ones split by the gap: 6 + 6 × 2 = 18 runs, plus the
-        // legend samples.
-        let lines = svg.matches("<polyline").count();
-        assert!(lines >= 18, "{lines} polylines");
         // Nothing to draw for other kinds.
         assert!(study_plots("systematic", &[], dir.path())
             .unwrap()
@@ -482,19 +555,25 @@ mod tests {
     fn foot_posture_heat_map_has_one_cell_per_job() {
         let dir = tempfile::tempdir().unwrap();
         let mut rows = Vec::new();
-        for (i, a) in [-5.0, 0.0, 5.0].iter().enumerate() {
+        // An uneven grid: cells are drawn by index, so none overlaps another.
+        for (i, a) in [-15.0, -5.0, 0.0].iter().enumerate() {
             for (j, s) in [-2.5, 0.0, 2.5, 5.0].iter().enumerate() {
                 rows.push(row(
                     (i * 4 + j) as u64,
                     json!({"apf_deg": a, "sev_deg": s}),
                     &[
-                        ("r_fz", 1.0 - 0.01 * (a * a + s * s)),
+                        ("r_fz", 1.0 - 0.001 * (a * a + s * s)),
                         ("cop_dev_ap_mm", a * 2.0),
                     ],
                 ));
             }
         }
-        let files = study_plots("foot_posture", &rows, dir.path()).unwrap();
+        // The study's baseline job (no offsets) draws no map of its own.
+        let mut with_baseline = rows.clone();
+        let mut base = row(99, json!({}), &[("r_fz", 1.0)]);
+        base.baseline = true;
+        with_baseline.push(base);
+        let files = study_plots("foot_posture", &with_baseline, dir.path()).unwrap();
         let names: Vec<String> = files
             .iter()
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
@@ -504,12 +583,42 @@ mod tests {
             ["foot_posture_r_fz.svg", "foot_posture_cop_dev_ap_mm.svg"]
         );
         let svg = std::fs::read_to_string(&files[0]).unwrap();
-        // 12 cells + the 64-step colour bar + the background.
-        let rects = svg.matches("<rect").count();
-        assert!((12 + 64..=12 + 64 + 4).contains(&rects), "{rects} rects");
         assert!(svg.contains("apf_deg") && svg.contains("sev_deg"));
-        // The best cell (0, 0) gets the top colour, the worst the bottom one.
+        // 12 cells of one size, + the 64-step colour bar (+ backgrounds).
+        let cells: Vec<(String, String)> = svg
+            .lines()
+            .filter(|l| l.starts_with("<rect") && !l.contains("#FFFFFF"))
+            .map(|l| (attr(l, "width"), attr(l, "height")))
+            .collect();
+        assert_eq!(cells.len(), 12 + 64, "{} rects", cells.len());
+        // Equal to the pixel rounding: the uneven steps (-15, -5, 0) got equal cells.
+        for k in 0..2 {
+            let v: Vec<i64> = cells[..12]
+                .iter()
+                .map(|c| if k == 0 { &c.0 } else { &c.1 }.parse().unwrap())
+                .collect();
+            let (lo, hi) = (v.iter().min().unwrap(), v.iter().max().unwrap());
+            assert!(hi - lo <= 1, "{cells:?}");
+        }
+        // The best cell (0, 0) alone gets the top colour, the worst the bottom one.
         assert_eq!(colour(1.0, 0.5, 1.0), RGBColor(253, 231, 37));
         assert_eq!(colour(0.5, 0.5, 1.0), RGBColor(68, 1, 84));
+        assert_eq!(svg.matches("fill=\"#FDE725\"").count(), 1);
+        // Another swept setting: one map per value, not two settings in one cell.
+        let mut two = rows.clone();
+        for r in two.iter_mut().skip(6) {
+            r.params["foot_posture_side"] = json!("left");
+        }
+        let files = study_plots("foot_posture", &two, dir.path()).unwrap();
+        assert_eq!(files.len(), 4, "{files:?}");
+    }
+
+    fn attr(line: &str, name: &str) -> String {
+        let key = format!(" {name}=\"");
+        line.split(&key)
+            .nth(1)
+            .and_then(|rest| rest.split('"').next())
+            .unwrap_or_default()
+            .to_string()
     }
 }

@@ -326,7 +326,7 @@ pub fn kinematics_vs_plates(
         return None;
     }
     let com: Vec<Vector3<f64>> = q.iter().map(|q| model.com(&model.forward(q))).collect();
-    let mass: f64 = model.inertia.iter().map(|b| b.mass).sum();
+    let mass = model.total_mass();
     let bw = mass * GRAVITY;
     let ex = crate::dynamics::progression_direction(model, q);
     let axes = [ex, Vector3::z().cross(&ex), Vector3::z()];
