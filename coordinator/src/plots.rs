@@ -459,24 +459,11 @@ mod tests {
     use serde_json::json;
 
     fn row(index: u64, params: serde_json::Value, metrics: &[(&str, f64)]) -> ExportRow {
-        ExportRow {
+        ExportRow::done(
             index,
             params,
-            baseline: false,
-            status: "done".into(),
-            attempts: 1,
-            failures: 0,
-            worker: None,
-            leased_at: None,
-            finished_at: None,
-            run_seconds: None,
-            error: None,
-            metrics: metrics
-                .iter()
-                .map(|(k, v)| (k.to_string(), Some(*v)))
-                .collect(),
-            artifact: None,
-        }
+            metrics.iter().map(|(k, v)| (k.to_string(), *v)),
+        )
     }
 
     #[test]

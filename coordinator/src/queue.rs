@@ -207,6 +207,32 @@ pub struct ExportRow {
     pub artifact: Option<Vec<u8>>,
 }
 
+#[cfg(test)]
+impl ExportRow {
+    /// A done job with these parameters and metrics (tests of the reports and plots).
+    pub(crate) fn done(
+        index: u64,
+        params: Value,
+        metrics: impl IntoIterator<Item = (String, f64)>,
+    ) -> Self {
+        ExportRow {
+            index,
+            params,
+            baseline: false,
+            status: "done".into(),
+            attempts: 1,
+            failures: 0,
+            worker: None,
+            leased_at: None,
+            finished_at: None,
+            run_seconds: None,
+            error: None,
+            metrics: metrics.into_iter().map(|(k, v)| (k, Some(v))).collect(),
+            artifact: None,
+        }
+    }
+}
+
 type Reply<T> = oneshot::Sender<Result<T>>;
 
 enum Cmd {

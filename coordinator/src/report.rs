@@ -428,28 +428,17 @@ mod tests {
     /// setting over the trials (the thesis' table 4.1 is a mean over N = 3 walks).
     #[test]
     fn validation_means_over_trials() {
-        let row = |trial: u64, mass: &str, r_fz: f64| ExportRow {
-            index: trial,
-            params: serde_json::json!({"trial": trial as f64, "body_mass": mass}),
-            baseline: false,
-            status: "done".into(),
-            attempts: 1,
-            failures: 0,
-            worker: None,
-            leased_at: None,
-            finished_at: None,
-            run_seconds: None,
-            error: None,
-            metrics: COMPONENTS
-                .iter()
-                .flat_map(|c| {
+        let row = |trial: u64, mass: &str, r_fz: f64| {
+            ExportRow::done(
+                trial,
+                serde_json::json!({"trial": trial as f64, "body_mass": mass}),
+                COMPONENTS.iter().flat_map(|c| {
                     [
-                        (format!("r_{c}"), Some(if *c == "fz" { r_fz } else { 0.5 })),
-                        (format!("eR_{c}"), Some(0.1)),
+                        (format!("r_{c}"), if *c == "fz" { r_fz } else { 0.5 }),
+                        (format!("eR_{c}"), 0.1),
                     ]
-                })
-                .collect(),
-            artifact: None,
+                }),
+            )
         };
         let rows = [
             row(0, "subject", 0.90),

@@ -32,7 +32,7 @@ pub struct CheckReport {
     /// The whole-body reaction the kinematics demand against the plates' sum
     /// ([`crate::measured::kinematics_vs_plates`]): how far any prediction from these
     /// kinematics can agree with the plates.
-    pub kinematics_vs_plates: Option<crate::measured::KinematicsVsPlates>,
+    pub kinematics_vs_plates: Option<crate::dynamics::validate::WholeBodyStats>,
 }
 
 /// Whole-body CoM against a reference CoM series.
@@ -384,7 +384,7 @@ impl CheckResult {
         if let Some(k) = &self.report.kinematics_vs_plates {
             s.push_str(&format!(
                 "  whole-body reaction the kinematics demand, m(a_CoM − g) (arms rigid in the HAT), vs the plates' sum ({} frames with the whole reaction on plates): r Fx {:.3} Fy {:.3} Fz {:.3}, e_R {:.3} {:.3} {:.3} — about what the feet of any prediction from these kinematics sum to (a study moves the arms by their markers and may use the plates' mass)\n",
-                k.frames, k.r[0], k.r[1], k.r[2], k.e_r[0], k.e_r[1], k.e_r[2]
+                k.n, k.r[0], k.r[1], k.r[2], k.e_r[0], k.e_r[1], k.e_r[2]
             ));
         }
         match &self.report.plate_mass {
@@ -517,7 +517,7 @@ mod tests {
             .kinematics_vs_plates
             .as_ref()
             .expect("whole-body frames");
-        assert!(k.frames >= 90, "{k:?}");
+        assert!(k.n >= 90, "{k:?}");
         assert!(k.r[0] > 0.93 && k.r[1] > 0.93 && k.r[2] > 0.8, "{k:?}");
         assert!(json["kinematics_vs_plates"]["e_r"].is_array());
         for (name, csv) in r.csv_files() {

@@ -45,7 +45,7 @@ use serde::Serialize;
 
 use crate::dynamics::contact::{height_factor, velocity_factor, ContactSet, Foot};
 use crate::dynamics::inverse::GRAVITY;
-use crate::dynamics::validate::MeasuredFoot;
+use crate::dynamics::validate::{MeasuredFoot, WholeBodyStats};
 use crate::ik::Reference;
 use crate::settings::PipelineSettings;
 use crate::trial::{events, FootForces, Side, Trial};
@@ -301,25 +301,14 @@ pub fn whole_body_force(
 
 /// The whole-body ground reaction the kinematics demand — m·(a_CoM − g), the CoM
 /// acceleration by central differences of the reference model's CoM (arms rigid in the
-/// HAT) — against the plates' sum ([`whole_body_force`]): how well a trial's markers and
-/// its plates agree before any prediction, in the progression frame, / body weight.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct KinematicsVsPlates {
-    /// Pearson r of Fx Fy Fz.
-    pub r: [f64; 3],
-    /// e_R of Fx Fy Fz.
-    pub e_r: [f64; 3],
-    /// Frames compared.
-    pub frames: usize,
-}
-
-/// [`KinematicsVsPlates`] of `reference` (frames at `rate_hz`) against `whole_body`;
-/// `None` with fewer than 10 comparable frames.
+/// HAT) — against the plates' sum ([`whole_body_force`], frames at `rate_hz`): how well a
+/// trial's markers and its plates agree before any prediction, in the progression
+/// frame, / body weight. `None` with fewer than 10 comparable frames.
 pub fn kinematics_vs_plates(
     reference: &Reference,
     rate_hz: f64,
     whole_body: &[Option<[f64; 3]>],
-) -> Option<KinematicsVsPlates> {
+) -> Option<WholeBodyStats> {
     let model = &reference.model;
     let q = &reference.ik.q_filtered;
     if q.len() < 3 || rate_hz.is_nan() || rate_hz <= 0.0 {
@@ -344,11 +333,11 @@ pub fn kinematics_vs_plates(
             m[c].push(meas.dot(&axes[c]) / bw);
         }
     }
-    let frames = p[0].len();
-    (frames >= 10).then(|| KinematicsVsPlates {
+    let n = p[0].len();
+    (n >= 10).then(|| WholeBodyStats {
         r: std::array::from_fn(|c| crate::dynamics::validate::pearson(&p[c], &m[c])),
         e_r: std::array::from_fn(|c| crate::dynamics::validate::relative_rmse(&p[c], &m[c])),
-        frames,
+        n,
     })
 }
 
