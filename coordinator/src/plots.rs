@@ -408,24 +408,15 @@ pub fn study_plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<Pat
         }
         "foot_posture" => {
             // One map per combination of the other parameters (e.g. a swept setting).
-            let mut groups: Vec<(String, Vec<&ExportRow>)> = Vec::new();
-            let sample = |r: &&ExportRow| {
-                !r.baseline
-                    && r.params.get("apf_deg").is_some()
-                    && r.params.get("sev_deg").is_some()
-            };
-            for r in rows.iter().filter(sample) {
-                let mut p = r.params.clone();
-                if let Some(o) = p.as_object_mut() {
-                    o.remove("apf_deg");
-                    o.remove("sev_deg");
-                }
-                let key = crate::report::label_with(&p, true);
-                match groups.iter_mut().find(|(k, _)| *k == key) {
-                    Some((_, g)) => g.push(r),
-                    None => groups.push((key, vec![r])),
-                }
-            }
+            let samples: Vec<&ExportRow> = rows
+                .iter()
+                .filter(|r| {
+                    !r.baseline
+                        && r.params.get("apf_deg").is_some()
+                        && r.params.get("sev_deg").is_some()
+                })
+                .collect();
+            let groups = crate::report::group_by_params_except(&samples, &["apf_deg", "sev_deg"]);
             let several = groups.len() > 1;
             for (gi, (key, group)) in groups.iter().enumerate() {
                 for m in FOOT_POSTURE_METRICS {

@@ -45,6 +45,29 @@ pub(crate) fn label_with(params: &Value, with_trial: bool) -> String {
         .unwrap_or_default()
 }
 
+/// `rows` grouped by their parameters other than `except` (in first-seen order), each
+/// group labelled by those parameters.
+pub(crate) fn group_by_params_except<'a>(
+    rows: &[&'a ExportRow],
+    except: &[&str],
+) -> Vec<(String, Vec<&'a ExportRow>)> {
+    let mut groups: Vec<(String, Vec<&ExportRow>)> = Vec::new();
+    for &r in rows {
+        let mut p = r.params.clone();
+        if let Some(o) = p.as_object_mut() {
+            for k in except {
+                o.remove(*k);
+            }
+        }
+        let key = label_with(&p, false);
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, g)) => g.push(r),
+            None => groups.push((key, vec![r])),
+        }
+    }
+    groups
+}
+
 /// Whether the rows come from more than one trial.
 fn several_trials(rows: &[ExportRow]) -> bool {
     let mut seen = Vec::new();
@@ -94,31 +117,32 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
             );
             continue;
         }
-        for (name, prefix) in [("r", "r"), ("e_R", "eR")] {
-            let vals: String = COMPONENTS
-                .iter()
-                .map(|c| cell(r.metrics.get(&format!("{prefix}_{c}")).copied().flatten()))
-                .collect();
-            let _ = writeln!(s, "{:width$} {name:>4}{vals}", label(&r.params));
-        }
-        if r.metrics.contains_key("eRsingle_fx") {
-            let vals: String = COMPONENTS
-                .iter()
-                .map(|c| cell(r.metrics.get(&format!("eRsingle_{c}")).copied().flatten()))
-                .collect();
-            let _ = writeln!(
-                s,
-                "{:width$} {:>4}{vals}",
-                "  of e_R: from single support", ""
-            );
-        }
-        if r.metrics.contains_key("eR_whole_fx") {
-            for (name, prefix) in [("r", "r_whole"), ("e_R", "eR_whole")] {
-                let vals: String = COMPONENTS[..3]
+        let head = label(&r.params);
+        let lines: [(&str, &str, &str, &[&str]); 5] = [
+            (&head, "r", "r", &COMPONENTS),
+            (&head, "e_R", "eR", &COMPONENTS),
+            ("  of e_R: from single support", "", "eRsingle", &COMPONENTS),
+            (
+                "  whole body (sum of feet)",
+                "r",
+                "r_whole",
+                &COMPONENTS[..3],
+            ),
+            (
+                "  whole body (sum of feet)",
+                "e_R",
+                "eR_whole",
+                &COMPONENTS[..3],
+            ),
+        ];
+        for (head, name, prefix, comps) in lines {
+            // Rows whose metrics the job has (older results lack the newer ones).
+            if prefix == "r" || prefix == "eR" || r.metrics.contains_key(&format!("{prefix}_fx")) {
+                let vals: String = comps
                     .iter()
                     .map(|c| cell(r.metrics.get(&format!("{prefix}_{c}")).copied().flatten()))
                     .collect();
-                let _ = writeln!(s, "{:width$} {name:>4}{vals}", "  whole body (sum of feet)");
+                let _ = writeln!(s, "{head:width$} {name:>4}{vals}");
             }
         }
         if let Some(Some(n)) = r.metrics.get("frames_with_residuals") {
@@ -173,19 +197,9 @@ pub fn validation_table(rows: &[ExportRow]) -> String {
     }
     if multi {
         // Means over trials per setting (the thesis' table 4.1 is the mean of N = 3 walks).
-        let mut groups: Vec<(String, Vec<&ExportRow>)> = Vec::new();
-        for r in rows.iter().filter(|r| r.status == "done") {
-            // the setting: every parameter but the trial
-            let mut p = r.params.clone();
-            if let Some(o) = p.as_object_mut() {
-                o.remove("trial");
-            }
-            let key = label_with(&p, false);
-            match groups.iter_mut().find(|(k, _)| *k == key) {
-                Some((_, g)) => g.push(r),
-                None => groups.push((key, vec![r])),
-            }
-        }
+        // The setting: every parameter but the trial.
+        let done: Vec<&ExportRow> = rows.iter().filter(|r| r.status == "done").collect();
+        let groups = group_by_params_except(&done, &["trial"]);
         for (key, g) in groups.iter().filter(|(_, g)| g.len() > 1) {
             for (name, prefix) in [("r", "r"), ("e_R", "eR"), ("", "eRsingle")] {
                 if !g
