@@ -89,7 +89,11 @@ pub async fn bench_one(
         let _ = h.await;
     }
     let s = srv.queue.status(Some("bench")).await?;
-    assert_eq!(s[0].count("done"), jobs, "every bench job done");
+    assert_eq!(
+        s[0].count(crate::queue::JobState::Done),
+        jobs,
+        "every bench job done"
+    );
     srv.stop().await;
     let _ = std::fs::remove_file(&db);
     Ok(BenchRow {

@@ -10,6 +10,7 @@ use i2s_proto::coordinator_client::CoordinatorClient;
 use i2s_worker::client::WorkerConfig;
 use i2s_worker::executor::Executor;
 
+use crate::queue::JobState;
 use crate::queue::{self, QueueConfig, StudyInfo};
 use crate::server;
 use crate::spec;
@@ -17,18 +18,11 @@ use crate::{Error, Result};
 
 /// One line describing a study's progress.
 pub fn status_line(s: &StudyInfo) -> String {
-    let counts: Vec<String> = [
-        "waiting",
-        "pending",
-        "leased",
-        "done",
-        "failed",
-        "cancelled",
-    ]
-    .iter()
-    .filter(|k| s.count(k) > 0)
-    .map(|k| format!("{k} {}", s.count(k)))
-    .collect();
+    let counts: Vec<String> = JobState::ALL
+        .into_iter()
+        .filter(|k| s.count(*k) > 0)
+        .map(|k| format!("{k} {}", s.count(k)))
+        .collect();
     let eta = match s.eta_seconds {
         Some(e) if s.state == "active" => format!(", ETA {}", fmt_secs(e)),
         _ => String::new(),
@@ -96,7 +90,7 @@ impl Progress {
                 b.set_message(format!(
                     "{:.1} jobs/s, failed {}{}",
                     s.jobs_per_second,
-                    s.count("failed"),
+                    s.count(JobState::Failed),
                     s.eta_seconds
                         .map(|e| format!(", ETA {}", fmt_secs(e)))
                         .unwrap_or_default()
@@ -146,6 +140,18 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
     let (text, inputs) = spec::read_study_file(&opts.spec)?;
     let prepared = spec::prepare(&text, &opts.spec.display().to_string(), &inputs)?;
     let name = prepared.spec.name.clone();
+    // The local workers lease only the kinds they run: a study of another kind would
+    // wait for ever.
+    let kind = prepared.spec.kind()?;
+    let runs = executor.kinds();
+    if !runs.is_empty() && !runs.iter().any(|k| k == kind.name()) {
+        return Err(Error::Spec(format!(
+            "{}: study kind `{}` cannot run on this build's local workers: {}",
+            opts.spec.display(),
+            kind.name(),
+            kind.missing().unwrap_or("not among the kinds they run")
+        )));
+    }
     let srv = server::start(&opts.db, &opts.listen, opts.queue.clone()).await?;
     let sub = srv.queue.submit(prepared).await?;
     if sub.created {
@@ -211,8 +217,8 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             tracing::warn!("local worker: {e}");
         }
     }
-    // Validation plots draw each job's curves artifact (one per job, small).
-    let with_artifacts = info.kind == "validation";
+    // Some kinds' plots draw each job's curves artifact (one per job, small).
+    let with_artifacts = kind.plots_need_artifacts();
     let mut rows = srv.queue.export(&name, with_artifacts).await?;
     let out = opts.out_dir.clone().unwrap_or_else(|| {
         opts.db
@@ -236,11 +242,10 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
         })?;
     }
     // Plots are a by-product: failing to draw them loses nothing else.
-    let plots =
-        crate::plots::study_plots(&info.kind, &rows, &out.join("plots")).unwrap_or_else(|e| {
-            tracing::warn!("plots not written: {e}");
-            Vec::new()
-        });
+    let plots = kind.plots(&rows, &out.join("plots")).unwrap_or_else(|e| {
+        tracing::warn!("plots not written: {e}");
+        Vec::new()
+    });
     if with_artifacts {
         for r in &mut rows {
             r.artifact = None;

@@ -42,6 +42,18 @@ pub enum Error {
     ShuttingDown,
 }
 
+impl From<i2s_study::Error> for Error {
+    fn from(e: i2s_study::Error) -> Self {
+        match e {
+            i2s_study::Error::Io { path, source } => Error::Io {
+                path: path.display().to_string(),
+                source,
+            },
+            other => Error::Spec(other.to_string()),
+        }
+    }
+}
+
 impl From<Error> for tonic::Status {
     fn from(e: Error) -> Self {
         let msg = e.to_string();

@@ -1,14 +1,14 @@
-//! i2s-sweep coordinator library: study specs, the SQLite job queue, the gRPC server,
-//! exports, the queue benchmark and the CLI commands' logic (the binary is thin).
+//! i2s-sweep coordinator library: the SQLite job queue, the gRPC server, exports, the
+//! queue benchmark and the CLI commands' logic (the binary is thin). Study specs, kinds,
+//! reports and plots come from the `i2s-study` crate (re-exported as [`spec`],
+//! [`report`] and [`plots`]); this crate never reaches into the numerics.
 
 pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod export;
-pub mod plots;
 pub mod queue;
-pub mod report;
 pub mod server;
-pub mod spec;
 
 pub use error::{Error, Result};
+pub use i2s_study::{kinds, plots, report, spec};

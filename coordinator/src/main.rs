@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use i2s_coordinator::cli::{self, RunOptions, Source};
-use i2s_coordinator::queue::{self, QueueConfig};
-use i2s_coordinator::{bench, export, report, server};
+use i2s_coordinator::queue::{self, JobState, QueueConfig};
+use i2s_coordinator::{bench, export, kinds, plots, report, server};
 use i2s_worker::executor::PipelineExecutor;
 
 #[derive(Parser, Debug)]
@@ -213,7 +213,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 s.study.name,
                 db.display()
             );
-            Ok(if s.study.count("failed") > 0 {
+            Ok(if s.study.count(JobState::Failed) > 0 {
                 ExitCode::from(1)
             } else {
                 ExitCode::SUCCESS
@@ -302,8 +302,10 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 .first()
                 .map(|s| s.kind.clone())
                 .unwrap_or_default();
-            // Only the validation plots read the artifacts.
-            let need_artifacts = artifacts.is_some() || (plots.is_some() && kind == "validation");
+            // Only some kinds' plots read the artifacts.
+            let need_artifacts = artifacts.is_some()
+                || (plots.is_some()
+                    && kinds::lookup(&kind).is_some_and(|k| k.plots_need_artifacts()));
             let rows = queue::export(&pool, &study, need_artifacts).await?;
             let text = match format {
                 Format::Csv => export::to_csv(&rows),
@@ -320,7 +322,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 eprintln!("wrote {n} artifacts to {}", dir.display());
             }
             if let Some(dir) = plots {
-                let files = i2s_coordinator::plots::study_plots(&kind, &rows, &dir)?;
+                let files = plots::study_plots(&kind, &rows, &dir)?;
                 if files.is_empty() {
                     eprintln!("no plots for a `{kind}` study");
                 } else {
@@ -341,12 +343,12 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             let bytes =
                 std::fs::read(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let name = file.display().to_string();
-            let settings = i2s_worker::settings::PipelineSettings {
+            let settings = i2s_study::settings::PipelineSettings {
                 marker_set: marker_set.clone(),
                 trim_to_markers,
                 ..Default::default()
             };
-            let r = i2s_worker::check::check_trial(
+            let r = i2s_study::check::check_trial(
                 &bytes,
                 &name,
                 &marker_set,

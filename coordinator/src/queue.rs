@@ -25,6 +25,8 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 use tokio::sync::{mpsc, oneshot};
 
+pub use i2s_study::job::{ExportRow, JobState};
+
 use crate::spec::{enumerate, PreparedStudy};
 use crate::{Error, Result};
 
@@ -171,12 +173,16 @@ pub struct StudyInfo {
 
 impl StudyInfo {
     /// Count of one state.
-    pub fn count(&self, state: &str) -> u64 {
-        self.counts.get(state).copied().unwrap_or(0)
+    pub fn count(&self, state: JobState) -> u64 {
+        self.counts.get(state.as_str()).copied().unwrap_or(0)
     }
     /// Jobs in a final state.
     pub fn finished_jobs(&self) -> u64 {
-        self.count("done") + self.count("failed") + self.count("cancelled")
+        JobState::ALL
+            .into_iter()
+            .filter(|s| s.is_final())
+            .map(|s| self.count(s))
+            .sum()
     }
 }
 
@@ -188,56 +194,11 @@ pub struct FailureInfo {
     pub attempts: u64,
 }
 
-/// One row of an export.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct ExportRow {
-    pub index: u64,
-    pub params: Value,
-    pub baseline: bool,
-    pub status: String,
-    pub attempts: u64,
-    pub failures: u64,
-    pub worker: Option<String>,
-    pub leased_at: Option<f64>,
-    pub finished_at: Option<f64>,
-    pub run_seconds: Option<f64>,
-    pub error: Option<String>,
-    pub metrics: BTreeMap<String, Option<f64>>,
-    #[serde(skip)]
-    pub artifact: Option<Vec<u8>>,
-}
-
-#[cfg(test)]
-impl ExportRow {
-    /// A done job with these parameters and metrics (tests of the reports and plots).
-    pub(crate) fn done(
-        index: u64,
-        params: Value,
-        metrics: impl IntoIterator<Item = (String, f64)>,
-    ) -> Self {
-        ExportRow {
-            index,
-            params,
-            baseline: false,
-            status: "done".into(),
-            attempts: 1,
-            failures: 0,
-            worker: None,
-            leased_at: None,
-            finished_at: None,
-            run_seconds: None,
-            error: None,
-            metrics: metrics.into_iter().map(|(k, v)| (k, Some(v))).collect(),
-            artifact: None,
-        }
-    }
-}
-
 type Reply<T> = oneshot::Sender<Result<T>>;
 
 enum Cmd {
     Submit(Box<PreparedStudy>, Reply<SubmitOutcome>),
-    Register(String, String, u32, Reply<()>),
+    Register(String, String, u32, Vec<String>, Reply<()>),
     Lease(String, u32, Reply<Vec<LeasedJob>>),
     Heartbeat(String, Vec<LeaseKey>, Reply<Vec<LeaseKey>>),
     Complete(
@@ -323,8 +284,16 @@ impl Queue {
         self.call(|r| Cmd::Submit(Box::new(study), r)).await
     }
     /// Records a worker.
-    pub async fn register_worker(&self, id: &str, name: &str, threads: u32) -> Result<()> {
-        self.call(|r| Cmd::Register(id.into(), name.into(), threads, r))
+    /// Registers a worker with the study kinds it runs (empty: any); the queue leases it
+    /// only jobs of those kinds.
+    pub async fn register_worker(
+        &self,
+        id: &str,
+        name: &str,
+        threads: u32,
+        kinds: Vec<String>,
+    ) -> Result<()> {
+        self.call(|r| Cmd::Register(id.into(), name.into(), threads, kinds, r))
             .await
     }
     /// Leases up to `max` runnable jobs, fairly across active studies.
@@ -480,7 +449,7 @@ impl Writer {
         }
         match c {
             Cmd::Submit(_, r) => finisher(r, e(msg)),
-            Cmd::Register(_, _, _, r) => finisher(r, e(msg)),
+            Cmd::Register(_, _, _, _, r) => finisher(r, e(msg)),
             Cmd::Lease(_, _, r) => finisher(r, e(msg)),
             Cmd::Heartbeat(_, _, r) => finisher(r, e(msg)),
             Cmd::Complete(_, _, r) => finisher(r, e(msg)),
@@ -496,17 +465,18 @@ impl Writer {
                 let x = self.submit(*p).await;
                 finisher(r, x)
             }
-            Cmd::Register(id, name, threads, r) => {
+            Cmd::Register(id, name, threads, kinds, r) => {
                 let t = now();
                 let x = sqlx::query(
-                    "INSERT INTO workers (id, name, threads, registered_at, last_seen) VALUES (?, ?, ?, ?, ?)
-                     ON CONFLICT(id) DO UPDATE SET last_seen = excluded.last_seen",
+                    "INSERT INTO workers (id, name, threads, registered_at, last_seen, kinds) VALUES (?, ?, ?, ?, ?, ?)
+                     ON CONFLICT(id) DO UPDATE SET last_seen = excluded.last_seen, kinds = excluded.kinds",
                 )
                 .bind(&id)
                 .bind(&name)
                 .bind(threads as i64)
                 .bind(t)
                 .bind(t)
+                .bind(kinds.join(","))
                 .execute(&mut self.conn)
                 .await
                 .map(|_| ())
@@ -622,9 +592,9 @@ impl Writer {
                     .bind(j.baseline as i64)
                     .bind(j.depends_on.map(|d| d as i64))
                     .bind(if j.depends_on.is_some() {
-                        "waiting"
+                        JobState::Waiting.as_str()
                     } else {
-                        "pending"
+                        JobState::Pending.as_str()
                     });
             }
             q.execute(&mut self.conn).await?;
@@ -711,8 +681,19 @@ impl Writer {
             .bind(worker)
             .execute(&mut self.conn)
             .await?;
+        // The kinds the worker declared ('' or an unknown worker: any).
+        let kinds: Option<String> = sqlx::query_scalar("SELECT kinds FROM workers WHERE id = ?")
+            .bind(worker)
+            .fetch_optional(&mut self.conn)
+            .await?;
+        let kinds: Vec<String> = kinds
+            .unwrap_or_default()
+            .split(',')
+            .filter(|k| !k.is_empty())
+            .map(String::from)
+            .collect();
         let active: Vec<(i64, u32)> = sqlx::query(
-            "SELECT s.id, s.priority FROM studies s WHERE s.state = 'active'
+            "SELECT s.id, s.priority, s.kind FROM studies s WHERE s.state = 'active'
              AND EXISTS (SELECT 1 FROM jobs j WHERE j.study_id = s.id AND j.state = 'pending' AND j.not_before <= ?)
              ORDER BY s.id",
         )
@@ -720,6 +701,7 @@ impl Writer {
         .fetch_all(&mut self.conn)
         .await?
         .into_iter()
+        .filter(|r| kinds.is_empty() || kinds.iter().any(|k| *k == r.get::<String, _>(2)))
         .map(|r| (r.get::<i64, _>(0), r.get::<i64, _>(1).max(1) as u32))
         .collect();
         if active.is_empty() {
@@ -901,7 +883,8 @@ impl Writer {
                         .await?;
                 let dup = row
                     .map(|r| {
-                        r.get::<String, _>(0) == "done" && r.get::<i64, _>(1) as u64 == k.attempt
+                        r.get::<String, _>(0) == JobState::Done.as_str()
+                            && r.get::<i64, _>(1) as u64 == k.attempt
                     })
                     .unwrap_or(false);
                 if dup {
@@ -1172,9 +1155,10 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
             })
             .collect();
         let job_count = r.get::<i64, _>(5) as u64;
-        let open = ["waiting", "pending", "leased"]
-            .iter()
-            .map(|s| counts.get(*s).copied().unwrap_or(0))
+        let open = JobState::ALL
+            .into_iter()
+            .filter(|s| !s.is_final())
+            .map(|s| counts.get(s.as_str()).copied().unwrap_or(0))
             .sum::<u64>();
         let eta = if open == 0 {
             Some(0.0)
@@ -1217,22 +1201,23 @@ pub async fn export(
         if with_artifacts { "artifact" } else { "NULL" }
     );
     let rows = sqlx::query(&sql).bind(sid).fetch_all(pool).await?;
-    Ok(rows
-        .into_iter()
-        .map(|r| ExportRow {
-            index: r.get::<i64, _>(0) as u64,
-            params: serde_json::from_str(&r.get::<String, _>(1)).unwrap_or(Value::Null),
-            baseline: r.get::<i64, _>(2) != 0,
-            status: r.get(3),
-            attempts: r.get::<i64, _>(4) as u64,
-            failures: r.get::<i64, _>(5) as u64,
-            worker: r.get(6),
-            leased_at: r.get(7),
-            finished_at: r.get(8),
-            run_seconds: r.get(9),
-            error: r.get(10),
-            metrics: parse_metrics(r.get::<Option<String>, _>(11).as_deref()),
-            artifact: r.get(12),
+    rows.into_iter()
+        .map(|r| -> Result<ExportRow> {
+            Ok(ExportRow {
+                index: r.get::<i64, _>(0) as u64,
+                params: serde_json::from_str(&r.get::<String, _>(1)).unwrap_or(Value::Null),
+                baseline: r.get::<i64, _>(2) != 0,
+                status: JobState::parse(&r.get::<String, _>(3))?,
+                attempts: r.get::<i64, _>(4) as u64,
+                failures: r.get::<i64, _>(5) as u64,
+                worker: r.get(6),
+                leased_at: r.get(7),
+                finished_at: r.get(8),
+                run_seconds: r.get(9),
+                error: r.get(10),
+                metrics: parse_metrics(r.get::<Option<String>, _>(11).as_deref()),
+                artifact: r.get(12),
+            })
         })
-        .collect())
+        .collect()
 }

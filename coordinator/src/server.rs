@@ -160,7 +160,7 @@ impl Coordinator for Service {
             ))
             .into());
         }
-        let ours = i2s_worker::settings::schema_fingerprint();
+        let ours = i2s_study::settings::schema_fingerprint();
         if !r.pipeline_schema.is_empty() && r.pipeline_schema != ours {
             let theirs: std::collections::BTreeSet<&str> = r.pipeline_schema.split(',').collect();
             let mine: std::collections::BTreeSet<&str> = ours.split(',').collect();
@@ -178,9 +178,9 @@ impl Coordinator for Service {
         }
         let id = format!("{}-{:08x}", r.worker_name, rand::random::<u32>());
         self.queue
-            .register_worker(&id, &r.worker_name, r.threads)
+            .register_worker(&id, &r.worker_name, r.threads, r.kinds.clone())
             .await?;
-        tracing::info!(worker = %id, threads = r.threads, "worker registered");
+        tracing::info!(worker = %id, threads = r.threads, kinds = ?r.kinds, "worker registered");
         let ttl = self.lease_ttl.as_secs_f64();
         Ok(Response::new(pb::RegisterWorkerResponse {
             worker_id: id,
@@ -322,7 +322,7 @@ impl Coordinator for Service {
         } else {
             r.spec_path
         };
-        let prepared = spec::prepare(&r.spec_toml, &file, &contents)?;
+        let prepared = spec::prepare(&r.spec_toml, &file, &contents).map_err(Error::from)?;
         let o = self.queue.submit(prepared).await?;
         Ok(Response::new(pb::SubmitStudyResponse {
             study_id: o.study_id,

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use i2s_coordinator::queue::{ExportRow, QueueConfig};
+pub use i2s_coordinator::queue::{ExportRow, JobState, QueueConfig};
 use i2s_coordinator::server::{self, ServerHandle};
 use i2s_coordinator::spec;
 use i2s_worker::client::{WorkerConfig, WorkerStats};
@@ -241,13 +241,13 @@ pub fn grid_spec(name: &str, kind: &str, n: usize, extra: &str) -> String {
 }
 
 /// The deterministic part of an export (no worker names, timings or attempts).
-pub fn results_view(rows: &[ExportRow]) -> Vec<(u64, String, String, String)> {
+pub fn results_view(rows: &[ExportRow]) -> Vec<(u64, String, JobState, String)> {
     rows.iter()
         .map(|r| {
             (
                 r.index,
                 r.params.to_string(),
-                r.status.clone(),
+                r.status,
                 serde_json::to_string(&r.metrics).unwrap(),
             )
         })

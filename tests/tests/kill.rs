@@ -29,7 +29,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
         let rows = c.server.queue.export("kw", false).await.unwrap();
         let held: Vec<_> = rows
             .iter()
-            .filter(|r| r.status == "leased")
+            .filter(|r| r.status == JobState::Leased)
             .map(|r| (r.index, r.attempts))
             .collect();
         if !held.is_empty() {
@@ -47,7 +47,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
     let mut c = c;
     c.add_worker("healthy", 2, exec.clone());
     let s = c.wait_finished("kw", Duration::from_secs(60)).await;
-    assert_eq!(s.count("done"), 40, "{s:?}");
+    assert_eq!(s.count(JobState::Done), 40, "{s:?}");
     let rows = c.export("kw").await;
     let sid = s.study_id;
     for (idx, attempt) in &held {
@@ -89,7 +89,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
     c.shutdown().await;
 }
 
-async fn reference_export(spec: &str) -> Vec<(u64, String, String, String)> {
+async fn reference_export(spec: &str) -> Vec<(u64, String, JobState, String)> {
     let c = start_cluster(2, 2, Arc::new(TestExecutor::new())).await;
     c.submit(spec, b"trial").await;
     c.wait_finished("kc", Duration::from_secs(120)).await;
@@ -173,7 +173,7 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
     };
     loop {
         let s = queue::status(&pool, Some("kc")).await.unwrap().remove(0);
-        if s.count("done") >= 60 {
+        if s.count(JobState::Done) >= 60 {
             break;
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -185,7 +185,7 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
         .await
         .unwrap()
         .into_iter()
-        .filter(|r| r.status == "done")
+        .filter(|r| r.status == JobState::Done)
         .map(|r| r.index)
         .collect();
     assert!(
@@ -208,7 +208,7 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     let rows = queue::export(&pool, "kc", false).await.unwrap();
-    assert!(rows.iter().all(|r| r.status == "done"));
+    assert!(rows.iter().all(|r| r.status == JobState::Done));
     // No job that was done at the kill ran again afterwards.
     let rerun: Vec<u64> = exec.executions()[kill_mark..]
         .iter()
@@ -251,7 +251,7 @@ async fn sigterm_finishes_held_jobs_and_stops_leasing() {
         let rows = c.server.queue.export("term", false).await.unwrap();
         let held: Vec<u64> = rows
             .iter()
-            .filter(|r| r.status == "leased")
+            .filter(|r| r.status == JobState::Leased)
             .map(|r| r.index)
             .collect();
         if held.len() == 2 {
@@ -273,15 +273,19 @@ async fn sigterm_finishes_held_jobs_and_stops_leasing() {
     let rows = c.server.queue.export("term", false).await.unwrap();
     for i in &held {
         assert_eq!(
-            rows[*i as usize].status, "done",
+            rows[*i as usize].status,
+            JobState::Done,
             "held job {i} finished before exit"
         );
     }
     // It stopped leasing: nothing else is leased or done by it.
     assert_eq!(
-        rows.iter().filter(|r| r.status == "done").count(),
+        rows.iter().filter(|r| r.status == JobState::Done).count(),
         held.len()
     );
-    assert_eq!(rows.iter().filter(|r| r.status == "leased").count(), 0);
+    assert_eq!(
+        rows.iter().filter(|r| r.status == JobState::Leased).count(),
+        0
+    );
     c.shutdown().await;
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use i2s_coordinator::cli::{self, RunOptions};
-use i2s_coordinator::queue::{self, QueueConfig};
+use i2s_coordinator::queue::{self, JobState, QueueConfig};
 use i2s_worker::executor::PipelineExecutor;
 
 fn repo() -> PathBuf {
@@ -27,7 +27,7 @@ async fn validation_study_runs_end_to_end_with_artifacts() {
     let s = cli::run(opts.clone(), Arc::new(PipelineExecutor::default()))
         .await
         .unwrap();
-    assert_eq!(s.study.count("done"), 6, "{:?}", s.study);
+    assert_eq!(s.study.count(JobState::Done), 6, "{:?}", s.study);
     // One SVG of predicted vs measured curves per job, next to the results.
     assert_eq!(s.plots.len(), 6, "{:?}", s.plots);
     for p in &s.plots {
@@ -90,7 +90,7 @@ async fn validation_study_runs_end_to_end_with_artifacts() {
     let again = cli::run(opts, Arc::new(PipelineExecutor::default()))
         .await
         .unwrap();
-    assert_eq!(again.study.count("done"), 6);
+    assert_eq!(again.study.count(JobState::Done), 6);
     let rows2 = queue::export(&pool, "validation", false).await.unwrap();
     assert!(rows2.iter().all(|r| r.attempts == 1));
 }

@@ -19,7 +19,7 @@ async fn two_thousand_jobs_four_workers_equal_one_worker() {
         let c = start_cluster(workers, 4, exec.clone()).await;
         c.submit(&spec, b"trial-bytes").await;
         let s = c.wait_finished("big", Duration::from_secs(240)).await;
-        assert_eq!(s.count("done"), 2000, "{s:?}");
+        assert_eq!(s.count(JobState::Done), 2000, "{s:?}");
         let rows = c.export("big").await;
         assert_eq!(rows.len(), 2000);
         // Exactly once: each index executed once (no failures or expiries happened).
@@ -29,7 +29,9 @@ async fn two_thousand_jobs_four_workers_equal_one_worker() {
         }
         assert_eq!(per_index.len(), 2000);
         assert!(per_index.values().all(|&n| n == 1), "a job ran twice");
-        assert!(rows.iter().all(|r| r.status == "done" && r.attempts == 1));
+        assert!(rows
+            .iter()
+            .all(|r| r.status == JobState::Done && r.attempts == 1));
         // Dependents saw the baseline's result.
         let b = rows[0].metrics["u0"];
         assert!(rows[1..].iter().all(|r| r.metrics["baseline_u0"] == b));
@@ -57,8 +59,8 @@ async fn failing_jobs_and_failed_baseline() {
     c.submit(&grid_spec("flaky", "validation", 20, ""), b"t")
         .await;
     let s = c.wait_finished("flaky", Duration::from_secs(60)).await;
-    assert_eq!(s.count("done"), 19);
-    assert_eq!(s.count("failed"), 1);
+    assert_eq!(s.count(JobState::Done), 19);
+    assert_eq!(s.count(JobState::Failed), 1);
     assert_eq!(s.failures[0].index, 7);
     assert!(
         s.failures[0].error.contains("synthetic failure of job 7"),
@@ -67,7 +69,7 @@ async fn failing_jobs_and_failed_baseline() {
     );
     let rows = c.export("flaky").await;
     let r7 = &rows[7];
-    assert_eq!(r7.status, "failed");
+    assert_eq!(r7.status, JobState::Failed);
     assert_eq!(r7.attempts, 3);
     assert!(r7.error.as_deref().unwrap().contains("synthetic failure"));
     assert_eq!(exec.executions().iter().filter(|e| e.1 == 7).count(), 3);
@@ -85,7 +87,7 @@ async fn failing_jobs_and_failed_baseline() {
     c2.submit(&grid_spec("nobase", "systematic", 5, ""), b"t")
         .await;
     let s = c2.wait_finished("nobase", Duration::from_secs(60)).await;
-    assert_eq!(s.count("failed"), 6, "{s:?}");
+    assert_eq!(s.count(JobState::Failed), 6, "{s:?}");
     let rows = c2.export("nobase").await;
     for r in &rows[1..] {
         assert!(
@@ -116,8 +118,8 @@ async fn deterministic_failures_are_not_retried() {
     c.submit(&grid_spec("bad", "validation", 10, ""), b"t")
         .await;
     let s = c.wait_finished("bad", Duration::from_secs(60)).await;
-    assert_eq!(s.count("done"), 8, "{s:?}");
-    assert_eq!(s.count("failed"), 2, "{s:?}");
+    assert_eq!(s.count(JobState::Done), 8, "{s:?}");
+    assert_eq!(s.count(JobState::Failed), 2, "{s:?}");
     let rows = c.export("bad").await;
     let r4 = &rows[4];
     assert_eq!((r4.status.as_str(), r4.attempts), ("failed", 1));
@@ -138,7 +140,7 @@ async fn deterministic_failures_are_not_retried() {
     c2.submit(&grid_spec("badbase", "systematic", 5, ""), b"t")
         .await;
     let s = c2.wait_finished("badbase", Duration::from_secs(60)).await;
-    assert_eq!(s.count("failed"), 6, "{s:?}");
+    assert_eq!(s.count(JobState::Failed), 6, "{s:?}");
     let rows = c2.export("badbase").await;
     assert_eq!(rows[0].attempts, 1);
     for r in &rows[1..] {
@@ -207,7 +209,7 @@ async fn two_studies_progress_together() {
     for _ in 0..500 {
         let sa = c.server.queue.status(Some("a")).await.unwrap().remove(0);
         let sb = c.server.queue.status(Some("b")).await.unwrap().remove(0);
-        let (da, db) = (sa.count("done"), sb.count("done"));
+        let (da, db) = (sa.count(JobState::Done), sb.count(JobState::Done));
         if da + db >= 120 && sa.state == "active" && sb.state == "active" {
             assert!(da >= 15 && db >= 15, "both progress: a {da}, b {db}");
             assert!(db > da, "priority 3 study gets more: a {da}, b {db}");
@@ -253,7 +255,7 @@ async fn fencing_tokens_idempotence_and_resubmission() {
     .unwrap();
     assert!(q.submit(changed).await.is_err());
 
-    q.register_worker("w", "w", 1).await.unwrap();
+    q.register_worker("w", "w", 1, vec![]).await.unwrap();
     let jobs = q.lease("w", 1).await.unwrap();
     let k = jobs[0].key;
     let stale = LeaseKey {
@@ -297,7 +299,11 @@ async fn fencing_tokens_idempotence_and_resubmission() {
     );
     let s = q.status(Some("f")).await.unwrap().remove(0);
     assert_eq!(
-        (s.state.as_str(), s.count("done"), s.count("cancelled")),
+        (
+            s.state.as_str(),
+            s.count(JobState::Done),
+            s.count(JobState::Cancelled)
+        ),
         ("cancelled", 1, 2)
     );
     c.shutdown().await;
@@ -337,7 +343,7 @@ async fn watch_study_streams_until_finished() {
     .expect("watch ended")
     .unwrap();
     assert_eq!(last.state, "finished");
-    assert_eq!(last.count("done"), 200);
+    assert_eq!(last.count(JobState::Done), 200);
     // Status through gRPC and through the database agree.
     let via_grpc = i2s_coordinator::cli::status(&src, Some("watched"))
         .await

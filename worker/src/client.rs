@@ -58,7 +58,7 @@ impl WorkerConfig {
             name: format!("{host}-{}", std::process::id()),
             cache_dir: std::env::temp_dir().join("i2s-sweep-cache"),
             protocol_version: pb::PROTOCOL_VERSION,
-            pipeline_schema: crate::settings::schema_fingerprint(),
+            pipeline_schema: i2s_study::settings::schema_fingerprint(),
             max_backoff: Duration::from_secs(5),
             shutdown_grace: Duration::from_secs(60),
             idle_poll: Duration::from_millis(200),
@@ -126,7 +126,7 @@ pub async fn run(
     tokio::pin!(shutdown);
     let mut backoff = Duration::from_millis(50);
     loop {
-        match connect(&st.cfg).await {
+        match connect(&st.cfg, st.executor.kinds()).await {
             Ok((client, reg)) => {
                 backoff = Duration::from_millis(50);
                 match session(&mut st, client, reg, &mut shutdown).await {
@@ -176,6 +176,7 @@ enum ConnectError {
 
 async fn connect(
     cfg: &WorkerConfig,
+    kinds: Vec<String>,
 ) -> std::result::Result<(CoordinatorClient<Channel>, pb::RegisterWorkerResponse), ConnectError> {
     let ep = Endpoint::from_shared(cfg.coordinator.clone())
         .map_err(|e| {
@@ -198,7 +199,7 @@ async fn connect(
             protocol_version: cfg.protocol_version,
             worker_name: cfg.name.clone(),
             threads: cfg.threads as u32,
-            kinds: Vec::new(),
+            kinds,
             pipeline_schema: cfg.pipeline_schema.clone(),
         })
         .await

@@ -1,12 +1,12 @@
-//! The worker crate's error type. Numeric outcomes (solver infeasible, EKF diverged)
-//! are data in results, not errors; `Error` is for bad input and I/O.
+//! The worker crate's error type: I/O of the input cache, and the coordinator
+//! connection. A job's own failures are [`crate::executor::JobError`]s.
 
 use std::path::PathBuf;
 
 /// Result alias of the worker crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
-/// Everything that can go wrong in the worker library.
+/// What can go wrong in the worker's client loop.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be read or written.
@@ -16,42 +16,10 @@ pub enum Error {
         #[source]
         source: std::io::Error,
     },
-    /// A setting is out of range or inconsistent.
-    #[error("setting `{field}` = {value}: {message}")]
-    Setting {
-        field: String,
-        value: String,
-        message: String,
-    },
-    /// Bad input data (trial, model, marker set); the message names file and item.
+    /// An input from the coordinator is malformed (hash mismatch, bad field).
     #[error("{0}")]
     Input(String),
     /// The coordinator refused us or the connection failed.
     #[error("coordinator: {0}")]
     Rpc(String),
-    /// A job's executor failed for a reason that is not a numeric outcome.
-    #[error("job failed: {0}")]
-    Job(String),
-    /// The job asks for something this worker build cannot do (a study kind it lacks, a
-    /// setting value it does not know): another build might, so it is not the job's
-    /// fault.
-    #[error("{0}")]
-    Unsupported(String),
-}
-
-impl Error {
-    /// Shorthand for a setting error naming field and value.
-    pub fn setting(field: &str, value: impl ToString, message: impl Into<String>) -> Self {
-        Error::Setting {
-            field: field.to_string(),
-            value: value.to_string(),
-            message: message.into(),
-        }
-    }
-}
-
-impl From<crate::model::ModelError> for Error {
-    fn from(e: crate::model::ModelError) -> Self {
-        Error::Input(e.to_string())
-    }
 }

@@ -1,52 +1,9 @@
-//! The executor trait: how a worker runs one job. The numeric pipeline implements it;
-//! tests implement their own. Executors are called on a blocking thread, never on the
+//! The executor trait: how a worker runs one job. The study kinds implement it
+//! ([`PipelineExecutor`]); tests implement their own. Executors are called on a blocking thread, never on the
 //! async runtime, and must be deterministic: the result depends only on the job
 //! (study spec, index, parameters, seed) and its inputs.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-
-/// One input file of a study, available locally (fetched and verified by hash).
-#[derive(Debug, Clone)]
-pub struct LocalInput {
-    /// Role in the spec (`trial`, `model`, …).
-    pub role: String,
-    /// File name as written in the spec.
-    pub name: String,
-    /// Content hash (SHA-256, hex).
-    pub sha256: String,
-    /// Path of the verified local copy.
-    pub path: PathBuf,
-}
-
-/// A leased job, as the executor sees it.
-#[derive(Debug, Clone)]
-pub struct JobInput {
-    pub study_id: i64,
-    pub study_name: String,
-    pub index: u64,
-    pub attempt: u64,
-    /// Seed derived from (study seed, index).
-    pub seed: u64,
-    /// Study kind (`validation`, `foot_posture`, `systematic`, `monte_carlo`).
-    pub kind: String,
-    /// Parameters of this sample (JSON object).
-    pub params: serde_json::Value,
-    /// The normalized study spec (JSON).
-    pub spec: serde_json::Value,
-    pub inputs: Vec<LocalInput>,
-    /// Index of the baseline job and its result, when the job depends on one.
-    pub baseline: Option<(u64, JobOutput)>,
-}
-
-/// What a job produced.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct JobOutput {
-    /// Named metrics.
-    pub metrics: BTreeMap<String, f64>,
-    /// Optional binary artifact (e.g. CSV trajectories).
-    pub artifact: Option<Vec<u8>>,
-}
+pub use i2s_study::job::{JobInput, JobOutput, LocalInput};
 
 /// Why a job did not complete. `retry: true` (what a plain message converts to) is a
 /// failure of this attempt, retried with backoff up to the study's `max_attempts`;
@@ -92,7 +49,8 @@ impl std::fmt::Display for JobError {
 /// Runs jobs. `Err` is a failure ([`JobError`]: retried, or not when deterministic);
 /// numeric outcomes belong in the metrics.
 pub trait Executor: Send + Sync + 'static {
-    /// Study kinds this executor runs; empty means any.
+    /// Study kinds this executor runs, announced at registration: the coordinator leases
+    /// only jobs of these kinds. Empty means any.
     fn kinds(&self) -> Vec<String> {
         Vec::new()
     }
@@ -100,27 +58,30 @@ pub trait Executor: Send + Sync + 'static {
     fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, JobError>;
 }
 
-/// The worker's production executor: dispatches on the study kind to the numeric
-/// pipeline ([`crate::pipeline`]); trials and reference kinematics are cached per input.
+/// The worker's production executor: the study kinds of [`i2s_study::kinds`], each
+/// job run by its kind; trials and reference kinematics are cached per input.
 #[derive(Default)]
 pub struct PipelineExecutor {
-    cache: crate::pipeline::ContextCache,
+    cache: i2s_study::context::ContextCache,
 }
 
 impl Executor for PipelineExecutor {
+    fn kinds(&self) -> Vec<String> {
+        i2s_study::kinds::built()
+            .into_iter()
+            .map(String::from)
+            .collect()
+    }
+
     fn execute(&self, job: &JobInput) -> std::result::Result<JobOutput, JobError> {
-        crate::pipeline::run_job(&self.cache, job).map_err(|e| {
+        i2s_study::kinds::run_job(&self.cache, job).map_err(|e| {
             // Bad input and out-of-range settings fail the same way every time (the
-            // result depends only on spec, index and inputs). I/O, the coordinator
-            // connection, and what this build cannot do (another worker's build might)
-            // can go differently on another attempt.
-            let retry = matches!(
-                e,
-                crate::Error::Io { .. } | crate::Error::Rpc(_) | crate::Error::Unsupported(_)
-            );
+            // result depends only on spec, index and inputs). I/O and what this build
+            // cannot do (another worker's build might) can go differently on another
+            // attempt.
             JobError {
                 message: e.to_string(),
-                retry,
+                retry: e.retryable(),
             }
         })
     }
@@ -130,6 +91,7 @@ impl Executor for PipelineExecutor {
 mod tests {
     use super::*;
     use serde_json::json;
+    use std::path::PathBuf;
 
     fn job(kind: &str, pipeline: serde_json::Value, trial: PathBuf) -> JobInput {
         JobInput {
@@ -159,6 +121,11 @@ mod tests {
     /// decides is not.
     #[test]
     fn pipeline_errors_say_whether_to_retry() {
+        // The kinds this build runs are what it announces.
+        assert_eq!(
+            PipelineExecutor::default().kinds(),
+            vec!["validation".to_string(), "foot_posture".to_string()]
+        );
         let dir = tempfile::tempdir().unwrap();
         let garbage = dir.path().join("garbage.c3d");
         std::fs::write(&garbage, b"not a c3d file at all").unwrap();

@@ -1,0 +1,226 @@
+//! Predicted versus measured ground reactions (thesis §4.1.1 substudy 1, table 4.1;
+//! eq. 4.1–4.4): Pearson `r` and `e_R = RMSE / (max y − min y)` with the measured series as
+//! `y`, per component Fx Fy Fz Mx My Mz in the ankle-projected frame of each foot
+//! ([`super::foot_frame_output`]), over the frames where exactly one plate carries exactly
+//! that foot. The two feet are averaged (the thesis' N = 3 trials are averaged likewise).
+
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use super::{foot_frame_output, DynamicsResult, FootResult};
+
+/// A measured per-foot reaction in one frame (lab frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredFoot {
+    /// Reaction force on the foot (N).
+    pub force: [f64; 3],
+    /// Centre of pressure (m).
+    pub cop: [f64; 3],
+    /// Free moment about the vertical (N·m).
+    pub free_moment: f64,
+    /// Use this frame (one plate, only this foot on it).
+    pub clean: bool,
+}
+
+/// r and e_R per component.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ComponentStats {
+    /// Pearson r (Fx Fy Fz Mx My Mz).
+    pub r: [f64; 6],
+    /// RMSE / range of measured.
+    pub e_r: [f64; 6],
+    /// The part of `e_r` from the single-support frames — the other foot has no active
+    /// contact point and no residual actuator acts, so in such a frame the equations of
+    /// motion alone fix this foot's wrench, whatever the recruitment (which frames
+    /// qualify depends on the contact settings): per foot `e_r² = e_r_single² + (the
+    /// rest)²`, both over all `n` frames and the same measured range, so a lower bound of
+    /// `e_r`. What remains is from the frames where the recruitment shares the load
+    /// between the feet. For the mean over feet it is the mean of the per-foot parts.
+    pub e_r_single: [f64; 6],
+    /// Frames used.
+    pub n: usize,
+    /// Of those, single-support frames.
+    pub n_single: usize,
+}
+
+/// Validation table: per foot (right, left; `None` if < 10 clean frames) and the mean.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ValidationTable {
+    pub per_foot: [Option<ComponentStats>; 2],
+    pub mean: Option<ComponentStats>,
+}
+
+/// The whole-body ground reaction force — the sum over the feet — predicted vs measured
+/// (the sum over the plates), over the frames where the plates measure all of it and no
+/// residual actuator acts. The equations of motion alone fix the predicted sum (the
+/// model's m·(a_CoM − g)), so this is the kinematics and mass model against the plates,
+/// whatever the recruitment: in double support, if the sum is off by E, the two feet
+/// are off by E together (at best E/2 each).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WholeBodyStats {
+    /// Pearson r of Fx Fy Fz (progression frame, / body weight).
+    pub r: [f64; 3],
+    /// e_R of Fx Fy Fz.
+    pub e_r: [f64; 3],
+    /// Frames used.
+    pub n: usize,
+}
+
+/// [`WholeBodyStats`] of `result` against `measured[k]` (lab-frame N, `None` where the
+/// plates do not measure the whole reaction); `None` with fewer than 10 frames.
+pub fn compare_whole_body(
+    result: &DynamicsResult,
+    measured: &[Option<[f64; 3]>],
+) -> Option<WholeBodyStats> {
+    let ex = Vector3::from(result.progression);
+    let ey = Vector3::z().cross(&ex);
+    let axes = [ex, ey, Vector3::z()];
+    let mut p: [Vec<f64>; 3] = Default::default();
+    let mut m: [Vec<f64>; 3] = Default::default();
+    for (k, fr) in result.frames.iter().enumerate() {
+        let Some(Some(meas)) = measured.get(k) else {
+            continue;
+        };
+        if !fr.residual_free() {
+            continue;
+        }
+        let pred: Vector3<f64> = fr.feet.iter().map(|f| Vector3::from(f.force_world_n)).sum();
+        let meas = Vector3::from(*meas);
+        for c in 0..3 {
+            p[c].push(pred.dot(&axes[c]) / result.body_weight_n);
+            m[c].push(meas.dot(&axes[c]) / result.body_weight_n);
+        }
+    }
+    let n = p[0].len();
+    (n >= 10).then(|| WholeBodyStats {
+        r: std::array::from_fn(|c| pearson(&p[c], &m[c])),
+        e_r: std::array::from_fn(|c| e_r(&p[c], &m[c])),
+        n,
+    })
+}
+
+/// Component names in table order.
+pub const COMPONENTS: [&str; 6] = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"];
+
+pub use crate::numeric::stats::{e_r, pearson};
+
+/// A measured reaction of foot `foot` (0 right, 1 left) in frame `k`, expressed like the
+/// prediction: in that frame's ankle-projected frame, forces / BW, moments about the
+/// projected ankle / (BW · height). `None` unless the frame is clean with a finite CoP.
+pub fn measured_in_foot_frame(
+    result: &DynamicsResult,
+    k: usize,
+    foot: usize,
+    ms: &MeasuredFoot,
+) -> Option<FootResult> {
+    if !ms.clean || ms.cop.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let o = Vector3::from(result.frames.get(k)?.feet[foot].origin_world);
+    let f = Vector3::from(ms.force);
+    let mom = (Vector3::from(ms.cop) - o).cross(&f) + Vector3::new(0.0, 0.0, ms.free_moment);
+    let ex = Vector3::from(result.progression);
+    Some(foot_frame_output(
+        &f,
+        &mom,
+        &o,
+        &ex,
+        result.body_weight_n,
+        result.height_m,
+        0,
+    ))
+}
+
+/// Compare a dynamics result with measured per-foot reactions (`measured[foot][frame]`,
+/// right then left, same frames as `result.frames`).
+pub fn compare(result: &DynamicsResult, measured: [&[MeasuredFoot]; 2]) -> ValidationTable {
+    let mut per_foot: [Option<ComponentStats>; 2] = [None, None];
+    for (fi, meas) in measured.iter().enumerate() {
+        let mut p: [Vec<f64>; 6] = Default::default();
+        let mut m: [Vec<f64>; 6] = Default::default();
+        let mut single = Vec::new();
+        for (k, fr) in result.frames.iter().enumerate() {
+            let Some(ms) = meas.get(k) else { break };
+            if !fr.solver.status.ok() {
+                continue;
+            }
+            let Some(mo) = measured_in_foot_frame(result, k, fi, ms) else {
+                continue;
+            };
+            let pred = &fr.feet[fi];
+            single.push(fr.feet[1 - fi].active_points == 0 && fr.residual_free());
+            for c in 0..3 {
+                p[c].push(pred.force[c]);
+                m[c].push(mo.force[c]);
+                p[3 + c].push(pred.moment[c]);
+                m[3 + c].push(mo.moment[c]);
+            }
+        }
+        let n = p[0].len();
+        if n >= 10 {
+            per_foot[fi] = Some(ComponentStats {
+                r: std::array::from_fn(|c| pearson(&p[c], &m[c])),
+                e_r: std::array::from_fn(|c| e_r(&p[c], &m[c])),
+                // Double-support predictions replaced by the measured values.
+                e_r_single: std::array::from_fn(|c| {
+                    let only: Vec<f64> = (0..n)
+                        .map(|k| if single[k] { p[c][k] } else { m[c][k] })
+                        .collect();
+                    e_r(&only, &m[c])
+                }),
+                n,
+                n_single: single.iter().filter(|s| **s).count(),
+            });
+        }
+    }
+    let have: Vec<&ComponentStats> = per_foot.iter().flatten().collect();
+    let mean = if have.is_empty() {
+        None
+    } else {
+        let k = have.len() as f64;
+        Some(ComponentStats {
+            r: std::array::from_fn(|c| have.iter().map(|s| s.r[c]).sum::<f64>() / k),
+            e_r: std::array::from_fn(|c| have.iter().map(|s| s.e_r[c]).sum::<f64>() / k),
+            e_r_single: std::array::from_fn(|c| {
+                have.iter().map(|s| s.e_r_single[c]).sum::<f64>() / k
+            }),
+            n: have.iter().map(|s| s.n).sum(),
+            n_single: have.iter().map(|s| s.n_single).sum(),
+        })
+    };
+    ValidationTable { per_foot, mean }
+}
+
+impl ValidationTable {
+    /// Text table (component per column).
+    pub fn render(&self, title: &str) -> String {
+        let mut s = format!(
+            "{title}\n        {}\n",
+            COMPONENTS.map(|c| format!("{c:>7}")).join("")
+        );
+        let rows = [
+            ("right", &self.per_foot[0]),
+            ("left", &self.per_foot[1]),
+            ("mean", &self.mean),
+        ];
+        for (name, st) in rows {
+            if let Some(st) = st {
+                s += &format!(
+                    "r   {name:<5}{}  (n={})\n",
+                    st.r.map(|v| format!("{v:>7.3}")).join(""),
+                    st.n
+                );
+                s += &format!(
+                    "e_R {name:<5}{}\n",
+                    st.e_r.map(|v| format!("{v:>7.3}")).join("")
+                );
+                s += &format!(
+                    "  of which single support{}  (n={})\n",
+                    st.e_r_single.map(|v| format!("{v:>7.3}")).join(""),
+                    st.n_single
+                );
+            }
+        }
+        s
+    }
+}

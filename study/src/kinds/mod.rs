@@ -1,0 +1,177 @@
+//! The study kinds (DESIGN §5), one file each, and their registry.
+//!
+//! A kind holds everything that differs between studies: the checks of its sample space
+//! ([`Kind::validate`]), the enumeration into jobs with or without a baseline
+//! ([`Kind::enumerate`]), a job's run ([`Kind::run`]), its report table
+//! ([`Kind::report`]), its plots ([`Kind::plots`]) and whether those read the job
+//! artifacts. The coordinator and the workers only ever go through [`lookup`] and
+//! [`REGISTRY`]; no kind name is matched anywhere else.
+//!
+//! **Adding a kind** is one new file here (a unit struct implementing [`Kind`]) plus one
+//! line in [`REGISTRY`]; the registry test checks that every kind answers every method.
+
+use std::path::{Path, PathBuf};
+
+use crate::context::ContextCache;
+use crate::job::{ExportRow, JobInput, JobOutput};
+use crate::settings::PipelineSettings;
+use crate::spec::{JobDef, StudySpec};
+use crate::{Error, Result};
+
+pub mod foot_posture;
+pub mod monte_carlo;
+pub mod systematic;
+pub mod validation;
+
+/// What a study kind does. Implementations are stateless unit structs.
+pub trait Kind: Sync {
+    /// The name as written in specs (`kind = "…"`) and stored in the queue.
+    fn name(&self) -> &'static str;
+    /// What a study of this kind computes (one line).
+    fn about(&self) -> &'static str;
+    /// `None` if this build runs the kind's jobs; else why not (the message a job gets).
+    fn missing(&self) -> Option<&'static str> {
+        None
+    }
+    /// A minimal study file of this kind (documentation and the registry test).
+    fn example_toml(&self) -> &'static str;
+    /// Whether jobs are compared with a baseline job (index 0) that they depend on.
+    fn has_baseline(&self) -> bool;
+    /// The kind's checks of a parsed spec (its sample space); errors name file, field
+    /// and value.
+    fn validate(&self, spec: &StudySpec, file: &str) -> Result<()>;
+    /// The jobs of a validated spec, in index order (the baseline first if any).
+    /// Deterministic: depends only on the spec.
+    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef>;
+    /// Number of jobs [`Kind::enumerate`] gives, without building them.
+    fn job_count(&self, spec: &StudySpec) -> u64;
+    /// Runs one job with its settings (the study's `[pipeline]` and the job's setting
+    /// parameters).
+    fn run(
+        &self,
+        cache: &ContextCache,
+        job: &JobInput,
+        settings: &PipelineSettings,
+    ) -> Result<JobOutput>;
+    /// The report printed after a run and by `report`.
+    fn report(&self, rows: &[ExportRow]) -> String;
+    /// SVG plots into `dir`; returns the files written (none if the kind has no plots).
+    fn plots(&self, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>>;
+    /// Whether [`Kind::plots`] reads the job artifacts (exports then load them).
+    fn plots_need_artifacts(&self) -> bool;
+}
+
+/// Every study kind this build knows, built or not.
+pub static REGISTRY: &[&dyn Kind] = &[
+    &validation::Validation,
+    &foot_posture::FootPosture,
+    &systematic::Systematic,
+    &monte_carlo::MonteCarlo,
+];
+
+/// The kind of that name.
+pub fn lookup(name: &str) -> Option<&'static dyn Kind> {
+    REGISTRY.iter().copied().find(|k| k.name() == name)
+}
+
+/// The kind of that name, or an error listing the known kinds.
+pub fn require(name: &str) -> Result<&'static dyn Kind> {
+    lookup(name).ok_or_else(|| {
+        Error::Unsupported(format!(
+            "study kind `{name}` is not known to this build (known: {})",
+            names().join(", ")
+        ))
+    })
+}
+
+/// Names of every known kind, in registry order.
+pub fn names() -> Vec<&'static str> {
+    REGISTRY.iter().map(|k| k.name()).collect()
+}
+
+/// Names of the kinds whose jobs this build runs: what a worker announces.
+pub fn built() -> Vec<&'static str> {
+    REGISTRY
+        .iter()
+        .filter(|k| k.missing().is_none())
+        .map(|k| k.name())
+        .collect()
+}
+
+/// Runs one job of any kind: its settings from the spec and parameters, then the kind.
+pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
+    let kind = require(&job.kind)?;
+    if let Some(why) = kind.missing() {
+        return Err(Error::Unsupported(format!(
+            "study kind `{}` {why}",
+            kind.name()
+        )));
+    }
+    let settings = crate::settings::job_settings(&job.spec, &job.params)?;
+    kind.run(cache, job, &settings)
+}
+
+/// Whether a job's parameters mark it as the study's baseline.
+pub fn is_baseline(params: &serde_json::Value) -> bool {
+    params
+        .get("baseline")
+        .and_then(serde_json::Value::as_bool)
+        .unwrap_or(false)
+}
+
+/// The message of the kinds that need the IMU simulation and tracking stages.
+pub(crate) const NEEDS_TRACKING: &str =
+    "needs the IMU simulation and EKF tracking stages, which this worker build does not have yet";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every kind of the registry answers every method, names are unique, and the two
+    /// I2S kinds are listed as not built with their message.
+    #[test]
+    fn registry_lists_every_kind_with_all_its_parts() {
+        let mut seen = std::collections::BTreeSet::new();
+        let dir = tempfile::tempdir().unwrap();
+        for k in REGISTRY {
+            assert!(seen.insert(k.name()), "{} twice", k.name());
+            assert!(!k.about().is_empty());
+            assert!(std::ptr::eq(*k, lookup(k.name()).unwrap()));
+            // A minimal spec of the kind: validation and enumeration agree.
+            let spec = crate::spec::parse_spec(k.example_toml(), "example.toml")
+                .unwrap_or_else(|e| panic!("{}: {e}", k.name()));
+            assert_eq!(spec.kind, k.name());
+            let jobs = k.enumerate(&spec);
+            assert_eq!(jobs.len() as u64, k.job_count(&spec), "{}", k.name());
+            assert!(!jobs.is_empty());
+            assert_eq!(jobs[0].baseline, k.has_baseline(), "{}", k.name());
+            // Report and plots of an empty result set: no panic, no files.
+            let _ = k.report(&[]);
+            assert!(k.plots(&[], dir.path()).unwrap().is_empty(), "{}", k.name());
+            let _ = k.plots_need_artifacts();
+        }
+        assert_eq!(built(), vec!["validation", "foot_posture"]);
+        for name in ["systematic", "monte_carlo"] {
+            let k = lookup(name).unwrap();
+            assert!(k.missing().unwrap().contains("IMU simulation"), "{name}");
+            // Its run says so, and another build might do it: retried, not failed.
+            let job = crate::job::JobInput {
+                study_id: 1,
+                study_name: "s".into(),
+                index: 1,
+                attempt: 1,
+                seed: 1,
+                kind: name.into(),
+                params: serde_json::json!({}),
+                spec: serde_json::json!({}),
+                inputs: vec![],
+                baseline: None,
+            };
+            let e = run_job(&ContextCache::default(), &job).unwrap_err();
+            assert!(e.retryable() && e.to_string().contains(name), "{e}");
+        }
+        assert!(lookup("sideways").is_none());
+        let e = require("sideways").err().expect("unknown kind");
+        assert!(e.to_string().contains("validation"), "{e}");
+    }
+}

@@ -1,0 +1,29 @@
+//! i2s-sweep studies, shared by the coordinator and the workers:
+//!
+//! - [`spec`]: the typed study spec (TOML), its validation, identity hash and
+//!   enumeration into jobs;
+//! - [`settings`]: the `[pipeline]` table and its mapping onto the numeric stages'
+//!   settings;
+//! - [`job`]: a job as a kind's run sees it, its output, the job states and an exported
+//!   row;
+//! - [`context`]: the per-trial context the jobs of a study share, cached per input;
+//! - [`check`]: `check-trial`;
+//! - [`metrics`]: metric names and the metric groups every kind writes;
+//! - [`kinds`]: the study kinds, one file each, and their registry;
+//! - [`report`] and [`plots`]: the table and SVG helpers the kinds draw with.
+//!
+//! Adding a study kind is one new file in `kinds/` plus one line in [`kinds::REGISTRY`].
+
+pub mod check;
+pub mod context;
+pub mod error;
+pub mod job;
+pub mod kinds;
+pub mod metrics;
+pub mod plots;
+pub mod report;
+pub mod settings;
+pub mod spec;
+
+pub use error::{Error, Result};
+pub use i2s_biomech as biomech;

@@ -1,0 +1,420 @@
+//! Pipeline settings: the `[pipeline]` table of a study spec.
+//!
+//! Every field has a default; unknown fields are refused; `validate()` names the bad
+//! field and its value. The coordinator stores these inside the normalized spec, so a
+//! changed setting is a different study.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use i2s_biomech::assemble::AssembleSettings;
+use i2s_biomech::dynamics::{ContactSettings, DynamicsSettings, RecruitSettings};
+use i2s_biomech::trial::{GapOptions, MarkerSet, TrialOptions};
+
+use crate::{Error, Result};
+
+pub use i2s_biomech::dynamics::{FrictionModel, RecruitmentSolver};
+
+/// Where the body mass of the dynamics comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BodyMass {
+    /// The subject's mass: the study's `subject.mass_kg`, else the file's
+    /// `PROCESSING:Bodymass`.
+    #[default]
+    Subject,
+    /// The mass the force plates weigh by impulse and momentum over the longest stretch
+    /// of frames where every foot on the ground is on a plate
+    /// ([`i2s_biomech::measured::plate_mass`]); an error if the trial has no such stretch.
+    ForcePlates,
+}
+
+/// A foot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FootSide {
+    Right,
+    Left,
+}
+
+/// Settings of the numeric pipeline (one per study).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineSettings {
+    /// Marker set used for the reference kinematics (a shipped name such as
+    /// `plug_in_gait_full_body`, `plug_in_gait_lower_body`).
+    pub marker_set: String,
+    /// Longest marker gap, in frames, filled by splines; longer gaps in a required
+    /// marker are an error.
+    pub max_gap_frames: usize,
+    /// Cut-off of the 2nd-order zero-phase Butterworth low-pass, Hz.
+    pub filter_cutoff_hz: f64,
+    /// Vertical force above which a force plate counts as loaded, N.
+    pub plate_threshold_n: f64,
+    /// Zero-phase 2nd-order Butterworth low-pass of the force-plate channels at the
+    /// analog rate, Hz; 0 (default) = the raw plate signal. (AnyBody's gait examples,
+    /// the thesis' validation data, filter the plates at 12 Hz.)
+    pub plate_lowpass_hz: f64,
+    /// Weight of foot markers relative to the others in inverse kinematics.
+    pub foot_marker_weight: f64,
+    /// Optimise marker offsets over the whole trial (thesis eq. 2.27).
+    pub optimise_marker_offsets: bool,
+    /// Coulomb friction coefficient of the contact points.
+    pub friction_mu: f64,
+    /// Friction model: `cone` (exact), `pyramid` (linearised) or `actuators` (the
+    /// thesis' / AnyBody's five actuators per point).
+    pub friction_model: FrictionModel,
+    /// Exponent p of the recruitment objective Σ (f/N)^p: 2 or 3.
+    pub recruitment_exponent: u32,
+    /// Contact points under each foot.
+    pub contact_points_per_foot: usize,
+    /// Strength of one contact point as a fraction of body weight.
+    pub contact_strength_bw: f64,
+    /// Lower and upper end of the contact height window, m (thesis eq. 3.1–3.4).
+    pub contact_height_window_m: [f64; 2],
+    /// Velocity limit of the contact condition, m/s.
+    pub contact_velocity_limit: f64,
+    /// `[z_ratio, v_ratio]` of eq. 3.1–3.4: full strength below `z_ratio · z_hi` and
+    /// `v_ratio · v_limit`, cosine transitions above. Default 0.5 and 0.5 (the thesis does
+    /// not print them); the thesis' tool (AnyBody's GRF prediction, AMMR 2017
+    /// `Tools/GRFPrediction`) uses 0.8 and 0.15.
+    pub contact_transition_ratios: [f64; 2],
+    /// Foot whose kinematics a `foot_posture` study perturbs.
+    pub foot_posture_side: FootSide,
+    /// Ground-plane correction before IK (thesis §3.2.4): level the marker volume by the
+    /// per-marker-centred SVD plane of the foot-marker contact candidates (rotation
+    /// about the candidates' centroid, so heights above the plates stay).
+    pub ground_correction: bool,
+    /// Foot-marker plane correction before IK (thesis §3.2.4): the foot markers are
+    /// moved, by constant foot-fixed offsets from the flat-foot frames, onto the ground,
+    /// and the model's heel and toe registration points onto the sole, so the model's
+    /// sole lies on the ground in flat stance.
+    pub foot_marker_plane_correction: bool,
+    /// Measure the shoe sole: after IK, the median height of each foot's contact grid
+    /// above the ground over its flat-foot frames (foot markers slow) becomes the foot's
+    /// sole offset ([`i2s_biomech::model::Model::sole_offset_m`]; kept within ±
+    /// `max_sole_offset_m`), so the contact points touch the ground in flat stance.
+    pub sole_from_stance: bool,
+    /// Largest sole offset accepted from the stance measurement, m.
+    pub max_sole_offset_m: f64,
+    /// Segment mass model: `dumas2007` (default), `winter2009` (Dumas' segment geometry
+    /// with Winter 2009's — Dempster's — mass fractions, the thesis' distribution: lighter
+    /// thighs, heavier trunk) or `plug_in_gait` (Dempster masses at Plug-in-Gait's CoM
+    /// positions, to compare the whole-body CoM with Vicon's `CentreOfMass`; inertias stay
+    /// Dumas', so it is not meant for dynamics).
+    pub mass_convention: i2s_biomech::model::bsip::MassConvention,
+    /// Arm swing in the dynamics: arms whose five markers (shoulder, elbow, both wrist
+    /// markers, hand) the trial has are taken out of the HAT and moved by their markers
+    /// as prescribed segments ([`i2s_biomech::dynamics::arms`]); otherwise the arms stay rigid in
+    /// the HAT. Needs the HAT placed by markers and a Dumas-geometry mass convention
+    /// (`dumas2007` or `winter2009`).
+    pub arm_swing: bool,
+    /// Solver of the recruitment program: `native` (default; falls back to Clarabel per
+    /// frame) or `clarabel`.
+    pub recruitment_solver: RecruitmentSolver,
+    /// The file axis that points up: `auto` (from the force plates, else
+    /// `POINT:Y_SCREEN`, else `+z`) or one of `+x -x +y -y +z -z` ([`i2s_biomech::trial::lab`]).
+    pub vertical_axis: i2s_biomech::trial::VerticalAxis,
+    /// Body mass of the dynamics: `subject` (default) or `force_plates` (what the plates
+    /// weigh; for validating the GRF method on a trial whose recorded mass disagrees
+    /// with its own plates).
+    pub body_mass: BodyMass,
+    /// Analyse only the longest stretch of frames in which every required marker of the
+    /// marker set is present (gaps up to `max_gap_frames` inside are filled), instead of
+    /// refusing a trial whose markers drop out near its ends.
+    pub trim_to_markers: bool,
+    /// Validation frames: a contact point of the foot (below the contact window's top)
+    /// closer than this to its plate's edge, or outside it, makes the frame not clean —
+    /// the shoe reaches past the contact grid, m.
+    pub sole_plate_margin_m: f64,
+}
+
+impl Default for PipelineSettings {
+    fn default() -> Self {
+        PipelineSettings {
+            marker_set: "plug_in_gait_full_body".into(),
+            max_gap_frames: 10,
+            filter_cutoff_hz: 5.0,
+            plate_threshold_n: 20.0,
+            plate_lowpass_hz: 0.0,
+            foot_marker_weight: 3.0,
+            optimise_marker_offsets: false,
+            friction_mu: 0.5,
+            friction_model: FrictionModel::Cone,
+            recruitment_exponent: 3,
+            contact_points_per_foot: 25,
+            contact_strength_bw: 0.3,
+            contact_height_window_m: [-0.10, 0.03],
+            contact_velocity_limit: 0.5,
+            contact_transition_ratios: [
+                i2s_biomech::dynamics::contact::TRANSITION_RATIO,
+                i2s_biomech::dynamics::contact::TRANSITION_RATIO,
+            ],
+            foot_posture_side: FootSide::Right,
+            ground_correction: false,
+            foot_marker_plane_correction: false,
+            sole_from_stance: false,
+            max_sole_offset_m: 0.04,
+            mass_convention: i2s_biomech::model::bsip::MassConvention::Dumas2007,
+            arm_swing: true,
+            recruitment_solver: RecruitmentSolver::Native,
+            vertical_axis: i2s_biomech::trial::VerticalAxis::Auto,
+            body_mass: BodyMass::Subject,
+            sole_plate_margin_m: 0.01,
+            trim_to_markers: false,
+        }
+    }
+}
+
+impl PipelineSettings {
+    /// Checks ranges and consistency; the error names `pipeline.<field>` and its value.
+    pub fn validate(&self) -> Result<()> {
+        let f = |name: &str| format!("pipeline.{name}");
+        if self.marker_set.trim().is_empty() {
+            return Err(Error::setting(
+                &f("marker_set"),
+                "\"\"",
+                "must name a marker set",
+            ));
+        }
+        if !i2s_biomech::trial::markerset::BUILTIN.contains(&self.marker_set.as_str()) {
+            return Err(Error::setting(
+                &f("marker_set"),
+                format!("{:?}", self.marker_set),
+                format!(
+                    "no built-in marker set of that name (have: {})",
+                    i2s_biomech::trial::markerset::BUILTIN.join(", ")
+                ),
+            ));
+        }
+        positive(&f("filter_cutoff_hz"), self.filter_cutoff_hz)?;
+        positive(&f("plate_threshold_n"), self.plate_threshold_n)?;
+        positive(&f("foot_marker_weight"), self.foot_marker_weight)?;
+        positive(&f("friction_mu"), self.friction_mu)?;
+        positive(&f("contact_strength_bw"), self.contact_strength_bw)?;
+        positive(&f("contact_velocity_limit"), self.contact_velocity_limit)?;
+        positive(&f("max_sole_offset_m"), self.max_sole_offset_m)?;
+        if !(self.plate_lowpass_hz.is_finite() && self.plate_lowpass_hz >= 0.0) {
+            return Err(Error::setting(
+                &f("plate_lowpass_hz"),
+                self.plate_lowpass_hz,
+                "must be a finite number ≥ 0 (0 = no filter)",
+            ));
+        }
+        if !(self.sole_plate_margin_m.is_finite() && self.sole_plate_margin_m >= 0.0) {
+            return Err(Error::setting(
+                &f("sole_plate_margin_m"),
+                self.sole_plate_margin_m,
+                "must be a finite number ≥ 0",
+            ));
+        }
+        if !matches!(self.recruitment_exponent, 2 | 3) {
+            return Err(Error::setting(
+                &f("recruitment_exponent"),
+                self.recruitment_exponent,
+                "must be 2 or 3",
+            ));
+        }
+        if self.contact_points_per_foot == 0 {
+            return Err(Error::setting(
+                &f("contact_points_per_foot"),
+                0,
+                "must be at least 1",
+            ));
+        }
+        let [zr, vr] = self.contact_transition_ratios;
+        if !((0.0..1.0).contains(&zr) && (0.0..1.0).contains(&vr)) {
+            return Err(Error::setting(
+                &f("contact_transition_ratios"),
+                format!("[{zr}, {vr}]"),
+                "must be two numbers in [0, 1)",
+            ));
+        }
+        let [lo, hi] = self.contact_height_window_m;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(Error::setting(
+                &f("contact_height_window_m"),
+                format!("[{lo}, {hi}]"),
+                "must be two finite numbers, lower < upper",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl PipelineSettings {
+    /// The marker set named by `marker_set`.
+    pub fn marker_set(&self) -> Result<MarkerSet> {
+        Ok(MarkerSet::builtin(&self.marker_set)?)
+    }
+
+    /// Trial reading options (subject overrides are passed separately).
+    pub fn trial_options(&self) -> TrialOptions {
+        let mut o = TrialOptions::default();
+        o.plate.loaded_threshold_n = self.plate_threshold_n;
+        o.vertical_axis = self.vertical_axis;
+        o.plate.lowpass_hz = self.plate_lowpass_hz;
+        o
+    }
+
+    /// Gap filling of the marker set's markers.
+    pub fn gap_options(&self) -> GapOptions {
+        GapOptions {
+            max_gap_frames: self.max_gap_frames,
+            ..GapOptions::default()
+        }
+    }
+
+    /// The IK stage's settings.
+    pub fn ik_settings(&self) -> i2s_biomech::ik::IkSettings {
+        i2s_biomech::ik::IkSettings {
+            foot_weight: self.foot_marker_weight,
+            offset_iterations: if self.optimise_marker_offsets { 3 } else { 0 },
+            filter_cutoff_hz: self.filter_cutoff_hz,
+            mass_convention: self.mass_convention,
+            ..i2s_biomech::ik::IkSettings::default()
+        }
+    }
+
+    /// The trial assembly's settings (reading, markers, IK, arms, body mass).
+    pub fn assemble_settings(&self) -> AssembleSettings {
+        AssembleSettings {
+            trial: self.trial_options(),
+            gaps: self.gap_options(),
+            trim_to_markers: self.trim_to_markers,
+            ground_correction: self.ground_correction,
+            foot_marker_plane_correction: self.foot_marker_plane_correction,
+            sole_from_stance: self.sole_from_stance,
+            max_sole_offset_m: self.max_sole_offset_m,
+            ik: self.ik_settings(),
+            arm_swing: self.arm_swing,
+            body_mass_from_plates: self.body_mass == BodyMass::ForcePlates,
+            sole_plate_margin_m: self.sole_plate_margin_m,
+        }
+    }
+
+    /// The contact stage's settings.
+    pub fn contact_settings(&self) -> ContactSettings {
+        ContactSettings {
+            points_per_foot: self.contact_points_per_foot,
+            strength_bw: self.contact_strength_bw,
+            height_window_m: self.contact_height_window_m,
+            velocity_limit: self.contact_velocity_limit,
+            transition_ratios: self.contact_transition_ratios,
+        }
+    }
+
+    /// The recruitment stage's settings.
+    pub fn recruit_settings(&self) -> RecruitSettings {
+        RecruitSettings {
+            friction_model: self.friction_model,
+            friction_mu: self.friction_mu,
+            exponent: self.recruitment_exponent,
+            solver: self.recruitment_solver,
+        }
+    }
+
+    /// The dynamics stage's settings.
+    pub fn dynamics_settings(&self) -> DynamicsSettings {
+        DynamicsSettings {
+            contact: self.contact_settings(),
+            recruit: self.recruit_settings(),
+        }
+    }
+}
+
+/// Settings of one job: the study's `[pipeline]` table with the job's parameters that
+/// name settings applied on top. Errors name the parameter; a value this build does not
+/// know (an enum value of a newer build) is [`Error::Unsupported`].
+pub fn job_settings(spec: &Value, params: &Value) -> Result<PipelineSettings> {
+    let mut base = spec
+        .get("pipeline")
+        .cloned()
+        .unwrap_or(Value::Object(Default::default()));
+    let known = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
+    if let (Some(obj), Some(p), Some(k)) =
+        (base.as_object_mut(), params.as_object(), known.as_object())
+    {
+        for (name, v) in p {
+            if k.contains_key(name) {
+                // Grid values arrive as f64; integer settings want integers.
+                let v = match (v, &k[name]) {
+                    (Value::Number(n), Value::Number(d)) if d.is_u64() => n
+                        .as_f64()
+                        .filter(|x| x.fract() == 0.0 && *x >= 0.0)
+                        .map(|x| Value::from(x as u64))
+                        .unwrap_or_else(|| v.clone()),
+                    _ => v.clone(),
+                };
+                obj.insert(name.clone(), v);
+            }
+        }
+    }
+    let s: PipelineSettings = serde_json::from_value(base)
+        .map_err(|e| Error::Unsupported(format!("pipeline settings of this job: {e}")))?;
+    s.validate()?;
+    Ok(s)
+}
+
+/// Whether `name` is a `[pipeline]` setting.
+pub fn is_setting(name: &str) -> bool {
+    setting_names().iter().any(|n| n == name)
+}
+
+/// The `[pipeline]` settings' names, sorted.
+pub fn setting_names() -> Vec<String> {
+    let v = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
+    v.as_object()
+        .map(|o| o.keys().cloned().collect())
+        .unwrap_or_default()
+}
+
+/// The settings' field names, sorted and comma-separated: what a worker announces at
+/// registration so that a worker built with other settings is refused up front.
+pub fn schema_fingerprint() -> String {
+    let mut names = setting_names();
+    names.sort();
+    names.join(",")
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::setting(field, v, "must be a finite number > 0"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_bad_values_are_named() {
+        PipelineSettings::default().validate().unwrap();
+        let s = PipelineSettings {
+            recruitment_exponent: 4,
+            ..Default::default()
+        };
+        let e = s.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("pipeline.recruitment_exponent") && e.contains('4'),
+            "{e}"
+        );
+        let s = PipelineSettings {
+            filter_cutoff_hz: -1.0,
+            ..Default::default()
+        };
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("filter_cutoff_hz"));
+    }
+
+    #[test]
+    fn unknown_field_is_refused() {
+        let e = toml::from_str::<PipelineSettings>("frobnicate = 1").unwrap_err();
+        assert!(e.to_string().contains("frobnicate"), "{e}");
+    }
+}
