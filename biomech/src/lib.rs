@@ -25,6 +25,7 @@ pub mod measured;
 pub mod model;
 pub mod muscle;
 pub mod numeric;
+pub mod table;
 pub mod trial;
 
 pub use error::{Error, Result};

@@ -34,14 +34,6 @@ pub fn to_json(rows: &[ExportRow]) -> String {
     serde_json::to_string_pretty(&Value::Array(arr)).expect("JSON values serialize")
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
 fn num(v: Option<f64>) -> String {
     v.map(|x| format!("{x}")).unwrap_or_default()
 }
@@ -58,46 +50,49 @@ pub fn to_csv(rows: &[ExportRow]) -> String {
         .iter()
         .flat_map(|r| r.metrics.keys().cloned())
         .collect();
-    let mut out = String::from(
-        "index,baseline,status,attempts,failures,worker,leased_at,finished_at,run_seconds,error",
-    );
-    for p in &params {
-        out.push_str(&format!(",{}", csv_field(&format!("param.{p}"))));
-    }
-    for m in &metrics {
-        out.push_str(&format!(",{}", csv_field(&format!("metric.{m}"))));
-    }
-    out.push('\n');
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let head = [
+        "index",
+        "baseline",
+        "status",
+        "attempts",
+        "failures",
+        "worker",
+        "leased_at",
+        "finished_at",
+        "run_seconds",
+        "error",
+    ]
+    .map(String::from)
+    .into_iter()
+    .chain(params.iter().map(|p| format!("param.{p}")))
+    .chain(metrics.iter().map(|m| format!("metric.{m}")));
+    w.write_record(head).expect("in-memory CSV");
     for r in rows {
-        let mut line = format!(
-            "{},{},{},{},{},{},{},{},{},{}",
-            r.index,
-            r.baseline,
-            r.status,
-            r.attempts,
-            r.failures,
-            csv_field(r.worker.as_deref().unwrap_or("")),
+        let fixed = [
+            r.index.to_string(),
+            r.baseline.to_string(),
+            r.status.to_string(),
+            r.attempts.to_string(),
+            r.failures.to_string(),
+            r.worker.clone().unwrap_or_default(),
             num(r.leased_at),
             num(r.finished_at),
             num(r.run_seconds),
-            csv_field(r.error.as_deref().unwrap_or(""))
-        );
-        for p in &params {
-            let v = r.params.get(p).cloned().unwrap_or(Value::Null);
-            let s = match v {
-                Value::Null => String::new(),
-                Value::String(s) => s,
-                other => other.to_string(),
-            };
-            line.push_str(&format!(",{}", csv_field(&s)));
-        }
-        for m in &metrics {
-            line.push_str(&format!(",{}", num(r.metrics.get(m).copied().flatten())));
-        }
-        out.push_str(&line);
-        out.push('\n');
+            r.error.clone().unwrap_or_default(),
+        ];
+        let params = params.iter().map(|p| match r.params.get(p) {
+            None | Some(Value::Null) => String::new(),
+            Some(Value::String(s)) => s.clone(),
+            Some(other) => other.to_string(),
+        });
+        let metrics = metrics
+            .iter()
+            .map(|m| num(r.metrics.get(m).copied().flatten()));
+        w.write_record(fixed.into_iter().chain(params).chain(metrics))
+            .expect("in-memory CSV");
     }
-    out
+    String::from_utf8(w.into_inner().expect("in-memory CSV")).expect("UTF-8 fields")
 }
 
 /// Writes each job's artifact as `DIR/job_NNNNNN.csv`; returns how many were written.

@@ -14,8 +14,7 @@ use crate::context::TrialContext;
 use crate::job::JobOutput;
 use crate::Result;
 
-/// The six components in table order, as they appear in metric names.
-pub const COMPONENTS: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
+pub use i2s_biomech::dynamics::validate::{component_label, component_name, COMPONENTS};
 /// Suffixes of the per-foot metrics, `[right, left]`.
 pub const FOOT_SUFFIXES: [&str; 2] = ["_right", "_left"];
 
@@ -71,17 +70,12 @@ pub fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {
 
 /// A number as the artifact writes it (empty when not finite).
 fn num(v: f64) -> String {
-    if v.is_finite() {
-        format!("{v:.6}")
-    } else {
-        String::new()
-    }
+    i2s_biomech::table::num(v, 6)
 }
 
 /// CSV artifact: time, per foot predicted and measured Fx … Mz and CoP, activations,
 /// residual force, equation-of-motion residual and solver status per frame.
 pub fn curves_csv(ctx: &TrialContext, d: &DynamicsResult) -> Vec<u8> {
-    let mut w = csv::Writer::from_writer(Vec::new());
     let mut head = vec!["time_s".to_string()];
     for foot in ["right", "left"] {
         for src in ["pred", "meas"] {
@@ -94,8 +88,7 @@ pub fn curves_csv(ctx: &TrialContext, d: &DynamicsResult) -> Vec<u8> {
     }
     head.extend(d.muscle_names.iter().map(|n| format!("act_{n}")));
     head.extend(["residual_force_n", "eom_residual_rel", "solver_status"].map(String::from));
-    w.write_record(&head).expect("in-memory CSV");
-    for (k, fr) in d.frames.iter().enumerate() {
+    let rows = d.frames.iter().enumerate().map(|(k, fr)| {
         let mut rec = vec![format!("{:.4}", ctx.trial.first_frame_time_s + fr.time_s)];
         for foot in 0..2 {
             let p = &fr.feet[foot];
@@ -124,9 +117,9 @@ pub fn curves_csv(ctx: &TrialContext, d: &DynamicsResult) -> Vec<u8> {
         rec.push(num(nalgebra::Vector3::from(fr.residual_force_n).norm()));
         rec.push(num(fr.eom_residual_rel));
         rec.push(format!("{:?}", fr.solver.status));
-        w.write_record(&rec).expect("in-memory CSV");
-    }
-    w.into_inner().expect("in-memory CSV")
+        rec
+    });
+    i2s_biomech::table::write_csv(&head, rows).into_bytes()
 }
 
 /// Metrics of a prediction against the measured plates (per foot and mean, the

@@ -18,14 +18,7 @@ use plotters::prelude::*;
 use crate::job::{ExportRow, JobState};
 use crate::{Error, Result};
 
-const COMPONENTS: [(&str, &str); 6] = [
-    ("fx", "Fx / BW"),
-    ("fy", "Fy / BW"),
-    ("fz", "Fz / BW"),
-    ("mx", "Mx / (BW·H)"),
-    ("my", "My / (BW·H)"),
-    ("mz", "Mz / (BW·H)"),
-];
+use crate::metrics::{component_label, COMPONENTS};
 
 /// A CSV table with named columns (the job artifacts): empty or unparsable cells are NaN.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,32 +30,7 @@ pub struct Table {
 impl Table {
     /// Parses `text` (first line the header). Errors name the line.
     pub fn parse(text: &str) -> std::result::Result<Table, String> {
-        let mut lines = text.lines();
-        let columns: Vec<String> = lines
-            .next()
-            .ok_or("empty table")?
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .collect();
-        let mut rows = Vec::new();
-        for (i, l) in lines.enumerate() {
-            if l.trim().is_empty() {
-                continue;
-            }
-            let r: Vec<f64> = l
-                .split(',')
-                .map(|c| c.trim().parse().unwrap_or(f64::NAN))
-                .collect();
-            if r.len() != columns.len() {
-                return Err(format!(
-                    "line {}: {} cells for {} columns",
-                    i + 2,
-                    r.len(),
-                    columns.len()
-                ));
-            }
-            rows.push(r);
-        }
+        let (columns, rows) = i2s_biomech::table::read_numeric_csv(text)?;
         Ok(Table { columns, rows })
     }
 
@@ -113,7 +81,7 @@ pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<usize> {
     let Some(t) = table.column("time_s") else {
         return Ok(0);
     };
-    let has_series = COMPONENTS.iter().any(|(c, _)| {
+    let has_series = COMPONENTS.iter().any(|c| {
         ["pred", "meas"].iter().any(|k| {
             ["right", "left"]
                 .iter()
@@ -129,7 +97,8 @@ pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<usize> {
     root.fill(&WHITE).map_err(&e)?;
     let root = root.titled(title, ("sans-serif", 18)).map_err(&e)?;
     let panels = root.split_evenly((2, 3));
-    for ((c, label), area) in COMPONENTS.iter().zip(panels.iter()) {
+    for (i, (c, area)) in COMPONENTS.iter().zip(panels.iter()).enumerate() {
+        let label = component_label(i);
         let series: Vec<(String, RGBColor, bool, Vec<f64>)> = [
             ("right", RGBColor(31, 119, 180)),
             ("left", RGBColor(214, 39, 40)),
@@ -146,7 +115,7 @@ pub fn grf_curves(table: &Table, title: &str, path: &Path) -> Result<usize> {
         })
         .collect();
         // One legend, on the first panel.
-        runs += panel(area, label, &t, &series, *c == "fx").map_err(&e)?;
+        runs += panel(area, &label, &t, &series, *c == "fx").map_err(&e)?;
     }
     root.present().map_err(&e)?;
     Ok(runs)
@@ -414,7 +383,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let mut head = vec!["time_s".to_string()];
         for kind in ["pred", "meas"] {
-            for (c, _) in COMPONENTS {
+            for c in COMPONENTS {
                 for side in ["right", "left"] {
                     head.push(format!("{kind}_{c}_{side}"));
                 }
@@ -453,8 +422,9 @@ mod tests {
         assert_eq!(files.len(), 1);
         let svg = std::fs::read_to_string(&files[0]).unwrap();
         assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
-        for (_, label) in COMPONENTS {
-            assert!(svg.contains(label), "{label}");
+        for c in 0..6 {
+            let label = component_label(c);
+            assert!(svg.contains(&label), "{label}");
         }
         assert!(svg.contains("friction_model=cone") && svg.contains("0.970"));
         // Nothing to draw for other kinds.

@@ -363,3 +363,101 @@ async fn watch_study_streams_until_finished() {
     assert!(e.contains("nope"), "{e}");
     c.shutdown().await;
 }
+
+/// Wraps [`TestExecutor`], declaring only the `validation` kind, and records every job
+/// of another kind it is handed (the queue must never lease it one).
+struct ValidationOnly {
+    inner: TestExecutor,
+    foreign: std::sync::Mutex<Vec<(String, i64, u64)>>,
+}
+
+impl i2s_worker::executor::Executor for ValidationOnly {
+    fn kinds(&self) -> Vec<String> {
+        vec!["validation".to_string()]
+    }
+    fn execute(
+        &self,
+        job: &i2s_worker::executor::JobInput,
+    ) -> Result<i2s_worker::executor::JobOutput, i2s_worker::executor::JobError> {
+        if job.kind != "validation" {
+            self.foreign
+                .lock()
+                .unwrap()
+                .push((job.kind.clone(), job.study_id, job.index));
+        }
+        self.inner.execute(job)
+    }
+}
+
+/// A worker declaring only `validation` never receives a `foot_posture` job: while it is
+/// the only worker the foot_posture study stays untouched (pending/waiting, never
+/// leased); a worker of any kind then runs it to the end, so the jobs were runnable.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn validation_only_worker_never_gets_foot_posture_jobs() {
+    let restricted = Arc::new(ValidationOnly {
+        inner: TestExecutor::new(),
+        foreign: Default::default(),
+    });
+    let mut c = start_cluster(0, 2, restricted.clone()).await;
+    // Both studies are active before any worker asks for work, so every lease of the
+    // restricted worker has a runnable foot_posture job to (wrongly) pick.
+    c.submit(&grid_spec("val", "validation", 20, ""), b"t")
+        .await;
+    let fp_spec = "name = \"fp\"\nseed = 7\nkind = \"foot_posture\"\ntrials = [\"trial.bin\"]\n\
+                   max_attempts = 3\n\
+                   [[grid.axis]]\nname = \"apf_deg\"\nvalues = [0, 5]\n\
+                   [[grid.axis]]\nname = \"sev_deg\"\nvalues = [0, 5]\n";
+    let fp = c.submit(fp_spec, b"t").await;
+    assert_eq!(fp.job_count, 5, "baseline + 2×2 grid");
+    c.add_worker("restricted", 2, restricted.clone());
+
+    let s = c.wait_finished("val", Duration::from_secs(30)).await;
+    assert_eq!(s.count(JobState::Done), 20, "{s:?}");
+    // Leave the restricted worker idle-polling a while longer with only foot_posture
+    // work left in the queue.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    let s = c.server.queue.status(Some("fp")).await.unwrap().remove(0);
+    assert_eq!(s.state, "active", "{s:?}");
+    assert_eq!(
+        s.count(JobState::Pending) + s.count(JobState::Waiting),
+        5,
+        "foot_posture jobs all still pending/waiting: {s:?}"
+    );
+    for st in [JobState::Leased, JobState::Done, JobState::Failed] {
+        assert_eq!(s.count(st), 0, "no foot_posture job {st:?}: {s:?}");
+    }
+    let rows = c.export("fp").await;
+    assert!(
+        rows.iter().all(|r| r.attempts == 0 && r.worker.is_none()),
+        "a foot_posture job was leased: {rows:?}"
+    );
+    assert!(
+        restricted.foreign.lock().unwrap().is_empty(),
+        "the validation-only worker was handed: {:?}",
+        restricted.foreign.lock().unwrap()
+    );
+    assert_eq!(restricted.inner.executions().len(), 20);
+
+    // A worker of any kind (the default: none declared) runs them, while the restricted
+    // worker keeps polling beside it.
+    let any = Arc::new(TestExecutor::new());
+    c.add_worker("anykind", 2, any.clone());
+    let s = c.wait_finished("fp", Duration::from_secs(30)).await;
+    assert_eq!(s.count(JobState::Done), 5, "{s:?}");
+    let rows = c.export("fp").await;
+    assert!(
+        rows.iter().all(|r| r.status == JobState::Done
+            && r.worker
+                .as_deref()
+                .is_some_and(|w| w.starts_with("anykind-"))),
+        "every foot_posture job ran on the any-kind worker: {rows:?}"
+    );
+    let b = rows[0].metrics["u0"];
+    assert!(rows[1..].iter().all(|r| r.metrics["baseline_u0"] == b));
+    assert_eq!(any.executions().len(), 5);
+    assert!(restricted.foreign.lock().unwrap().is_empty());
+    assert_eq!(restricted.inner.executions().len(), 20);
+    let stats = c.shutdown().await;
+    assert_eq!(stats.iter().map(|s| s.rejected).sum::<u64>(), 0);
+}

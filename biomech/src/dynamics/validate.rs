@@ -99,8 +99,23 @@ pub fn compare_whole_body(
     })
 }
 
-/// Component names in table order.
-pub const COMPONENTS: [&str; 6] = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"];
+/// The six reaction components in table order, as metric names spell them: the force
+/// along and the moment about the x (progression), y (left) and z (up) axes of the
+/// foot's ankle-projected frame. The one definition of the component list.
+pub const COMPONENTS: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
+
+/// Display name of component `c` (`Fx` … `Mz`).
+pub fn component_name(c: usize) -> String {
+    let key = COMPONENTS[c];
+    key[..1].to_uppercase() + &key[1..]
+}
+
+/// Axis label of component `c` as the dynamics normalise it: forces by body weight,
+/// moments by body weight × height (`Fx / BW`, `Mx / (BW·H)`).
+pub fn component_label(c: usize) -> String {
+    let unit = if c < 3 { "BW" } else { "(BW·H)" };
+    format!("{} / {unit}", component_name(c))
+}
 
 pub use crate::numeric::stats::{e_r, pearson};
 
@@ -196,7 +211,9 @@ impl ValidationTable {
     pub fn render(&self, title: &str) -> String {
         let mut s = format!(
             "{title}\n        {}\n",
-            COMPONENTS.map(|c| format!("{c:>7}")).join("")
+            (0..6)
+                .map(|c| format!("{:>7}", component_name(c)))
+                .collect::<String>()
         );
         let rows = [
             ("right", &self.per_foot[0]),

@@ -58,49 +58,43 @@ pub fn ik_report_for_trial(
 /// CSV of the reference kinematics: header `time_s,<coord>_deg|_m,...`, one row per frame
 /// (`filtered` selects q_filtered).
 pub fn kinematics_csv(model: &Model, ik: &IkResult, filtered: bool) -> String {
-    let mut s = String::from("time_s");
-    for c in &model.coords {
+    use crate::model::JointKind;
+    let mut head = vec!["time_s".to_string()];
+    head.extend(model.coords.iter().map(|c| {
         let unit = match c.kind {
-            crate::model::JointKind::Hinge => "deg",
-            crate::model::JointKind::Slide => "m",
+            JointKind::Hinge => "deg",
+            JointKind::Slide => "m",
         };
-        s.push_str(&format!(",{}_{unit}", c.name));
-    }
-    s.push('\n');
+        format!("{}_{unit}", c.name)
+    }));
     let q = if filtered { &ik.q_filtered } else { &ik.q };
-    for (t, qf) in ik.time.iter().zip(q) {
-        s.push_str(&format!("{t:.4}"));
-        for (c, v) in model.coords.iter().zip(qf) {
+    let rows = ik.time.iter().zip(q).map(|(t, qf)| {
+        std::iter::once(format!("{t:.4}")).chain(model.coords.iter().zip(qf).map(|(c, v)| {
             match c.kind {
-                crate::model::JointKind::Hinge => s.push_str(&format!(",{:.4}", v.to_degrees())),
-                crate::model::JointKind::Slide => s.push_str(&format!(",{v:.6}")),
+                JointKind::Hinge => format!("{:.4}", v.to_degrees()),
+                JointKind::Slide => format!("{v:.6}"),
             }
-        }
-        s.push('\n');
-    }
-    s
+        }))
+    });
+    crate::table::write_csv(&head, rows)
 }
 
 /// CSV of per-marker residual distances (mm), header `time_s,rms_mm,<marker>_mm...`;
 /// empty cells where the marker is missing.
 pub fn residuals_csv(ik: &IkResult) -> String {
-    let mut s = String::from("time_s,rms_mm");
-    for n in &ik.marker_names {
-        s.push_str(&format!(",{n}_mm"));
-    }
-    s.push('\n');
-    for ((t, row), r) in ik.time.iter().zip(&ik.residuals).zip(&ik.rms) {
-        s.push_str(&format!("{t:.4},{:.3}", r * 1000.0));
-        for v in row {
-            if v.is_finite() {
-                s.push_str(&format!(",{:.3}", v * 1000.0));
-            } else {
-                s.push(',');
-            }
-        }
-        s.push('\n');
-    }
-    s
+    let mut head = vec!["time_s".to_string(), "rms_mm".to_string()];
+    head.extend(ik.marker_names.iter().map(|n| format!("{n}_mm")));
+    let rows = ik
+        .time
+        .iter()
+        .zip(&ik.residuals)
+        .zip(&ik.rms)
+        .map(|((t, row), r)| {
+            [format!("{t:.4}"), format!("{:.3}", r * 1000.0)]
+                .into_iter()
+                .chain(row.iter().map(|v| crate::table::num(v * 1000.0, 3)))
+        });
+    crate::table::write_csv(&head, rows)
 }
 
 /// Statistics of per-frame RMS residuals, m.

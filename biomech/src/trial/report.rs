@@ -424,45 +424,38 @@ pub fn report(
 /// header row: `frame,time_s,fp1_fx_n,fp1_fy_n,fp1_fz_n,fp1_cop_x_m,fp1_cop_y_m,
 /// fp1_cop_z_m,fp1_free_moment_nm,fp1_loaded,fp2_…`. NaN prints as an empty field.
 pub fn plate_csv(series: &[PlateSeries], marker_rate_hz: f64, first_frame: usize) -> String {
-    let mut s = String::from("frame,time_s");
+    let cols = [
+        "fx_n",
+        "fy_n",
+        "fz_n",
+        "cop_x_m",
+        "cop_y_m",
+        "cop_z_m",
+        "free_moment_nm",
+        "loaded",
+    ];
+    let mut head = vec!["frame".to_string(), "time_s".to_string()];
     for p in series {
-        let n = p.number;
-        for col in [
-            "fx_n",
-            "fy_n",
-            "fz_n",
-            "cop_x_m",
-            "cop_y_m",
-            "cop_z_m",
-            "free_moment_nm",
-            "loaded",
-        ] {
-            let _ = write!(s, ",fp{n}_{col}");
-        }
+        head.extend(cols.iter().map(|col| format!("fp{}_{col}", p.number)));
     }
-    s.push('\n');
     let n_frames = series.iter().map(|p| p.force.len()).max().unwrap_or(0);
-    let num = |v: f64| {
-        if v.is_finite() {
-            format!("{v:.6}")
-        } else {
-            String::new()
-        }
-    };
-    for f in 0..n_frames {
+    let rows = (0..n_frames).map(|f| {
         let frame = first_frame + f;
-        let _ = write!(s, "{frame},{:.6}", (frame as f64 - 1.0) / marker_rate_hz);
+        let mut row = vec![
+            frame.to_string(),
+            format!("{:.6}", (frame as f64 - 1.0) / marker_rate_hz),
+        ];
         for p in series {
             let (fo, c) = (p.force[f], p.cop[f]);
-            for v in [fo[0], fo[1], fo[2], c[0], c[1], c[2], p.free_moment[f]] {
-                s.push(',');
-                s.push_str(&num(v));
-            }
-            s.push_str(if p.loaded[f] { ",1" } else { ",0" });
+            row.extend(
+                [fo[0], fo[1], fo[2], c[0], c[1], c[2], p.free_moment[f]]
+                    .map(|v| crate::table::num(v, 6)),
+            );
+            row.push(if p.loaded[f] { "1" } else { "0" }.into());
         }
-        s.push('\n');
-    }
-    s
+        row
+    });
+    crate::table::write_csv(&head, rows)
 }
 
 #[cfg(test)]
