@@ -8,7 +8,7 @@ use std::time::Duration;
 use clap::{Parser, Subcommand, ValueEnum};
 use i2s_coordinator::cli::{self, RunOptions, Source};
 use i2s_coordinator::queue::{self, JobState, QueueConfig};
-use i2s_coordinator::{bench, export, kinds, plots, report, server};
+use i2s_coordinator::{bench, export, kinds, server};
 use i2s_worker::executor::PipelineExecutor;
 
 #[derive(Parser, Debug)]
@@ -195,7 +195,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             )
             .await?;
             println!("{}", cli::status_text(&s.study));
-            println!("\n{}", report::render(&s.study.kind, &s.rows));
+            println!("\n{}", kinds::report(&s.study.kind, &s.rows));
             println!(
                 "results: {} and {}",
                 s.results_csv.display(),
@@ -322,7 +322,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 eprintln!("wrote {n} artifacts to {}", dir.display());
             }
             if let Some(dir) = plots {
-                let files = plots::study_plots(&kind, &rows, &dir)?;
+                let files = kinds::plots(&kind, &rows, &dir)?;
                 if files.is_empty() {
                     eprintln!("no plots for a `{kind}` study");
                 } else {
@@ -378,7 +378,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             let info = queue::status(&pool, Some(&study)).await?.remove(0);
             let rows = queue::export(&pool, &study, false).await?;
             println!("{}", cli::status_text(&info));
-            println!("\n{}", report::render(&info.kind, &rows));
+            println!("\n{}", kinds::report(&info.kind, &rows));
             Ok(ExitCode::SUCCESS)
         }
         Cmd::BenchQueue {

@@ -1,7 +1,9 @@
 //! i2s-sweep studies, shared by the coordinator and the workers:
 //!
-//! - [`spec`]: the typed study spec (TOML), its validation, identity hash and
-//!   enumeration into jobs;
+//! - [`spec`]: reading, validating and preparing a study file (identity hash,
+//!   inputs) and its enumeration into jobs; [`schema`]: the typed study spec;
+//!   [`sample`]: the sample spaces (grid axes, Monte Carlo draws, job seeds) the kinds
+//!   share;
 //! - [`settings`]: the `[pipeline]` table and its mapping onto the numeric stages'
 //!   settings;
 //! - [`job`]: a job as a kind's run sees it, its output, the job states and an exported
@@ -22,6 +24,8 @@ pub mod kinds;
 pub mod metrics;
 pub mod plots;
 pub mod report;
+pub mod sample;
+pub mod schema;
 pub mod settings;
 pub mod spec;
 

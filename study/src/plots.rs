@@ -10,7 +10,7 @@
 //! Pure apart from writing the files; a study kind without plots writes none.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -188,7 +188,7 @@ fn panel(
 
 /// A heat map of `metric` over the grid of `x_param` × `y_param`, one cell per done job
 /// (missing cells blank), drawn by grid index so that uneven steps keep their cells
-/// apart. `rows` must share every other parameter ([`study_plots`] groups them).
+/// apart. `rows` must share every other parameter (the foot-posture kind groups them).
 /// Returns false when no job has all three values.
 pub fn heat_map(
     rows: &[&ExportRow],
@@ -329,16 +329,6 @@ fn colour(v: f64, lo: f64, hi: f64) -> RGBColor {
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
 
-/// Plots of a study of `kind` into `dir` (its kind's plots; none for an unknown kind).
-/// A job whose plot cannot be drawn (an unreadable artifact) is skipped with a warning:
-/// plots are a by-product, never a reason to lose a study's other results.
-pub fn study_plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>> {
-    match crate::kinds::lookup(kind) {
-        Some(k) => k.plots(rows, dir),
-        None => Ok(Vec::new()),
-    }
-}
-
 /// Creates `dir` for a plot.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io {
@@ -418,7 +408,7 @@ mod tests {
         // An unreadable artifact is skipped, not an error.
         let mut bad = row(4, json!({"friction_model": "pyramid"}), &[]);
         bad.artifact = Some(b"time_s,a\n1,2,3\n".to_vec());
-        let files = study_plots("validation", &[r, bad], dir.path()).unwrap();
+        let files = crate::kinds::plots("validation", &[r, bad], dir.path()).unwrap();
         assert_eq!(files.len(), 1);
         let svg = std::fs::read_to_string(&files[0]).unwrap();
         assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
@@ -428,7 +418,7 @@ mod tests {
         }
         assert!(svg.contains("friction_model=cone") && svg.contains("0.970"));
         // Nothing to draw for other kinds.
-        assert!(study_plots("systematic", &[], dir.path())
+        assert!(crate::kinds::plots("systematic", &[], dir.path())
             .unwrap()
             .is_empty());
     }
@@ -455,7 +445,7 @@ mod tests {
         let mut base = row(99, json!({}), &[("r_fz", 1.0)]);
         base.baseline = true;
         with_baseline.push(base);
-        let files = study_plots("foot_posture", &with_baseline, dir.path()).unwrap();
+        let files = crate::kinds::plots("foot_posture", &with_baseline, dir.path()).unwrap();
         let names: Vec<String> = files
             .iter()
             .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
@@ -491,7 +481,7 @@ mod tests {
         for r in two.iter_mut().skip(6) {
             r.params["foot_posture_side"] = json!("left");
         }
-        let files = study_plots("foot_posture", &two, dir.path()).unwrap();
+        let files = crate::kinds::plots("foot_posture", &two, dir.path()).unwrap();
         assert_eq!(files.len(), 4, "{files:?}");
     }
 

@@ -166,14 +166,6 @@ pub fn sample_stats(rows: &[ExportRow]) -> String {
     s
 }
 
-/// The report of a study of `kind` (its kind's table).
-pub fn render(kind: &str, rows: &[ExportRow]) -> String {
-    match crate::kinds::lookup(kind) {
-        Some(k) => k.report(rows),
-        None => sample_stats(rows),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -74,8 +74,9 @@ impl ContactSettings {
         height_factor(z, self.height_window_m, zr) * velocity_factor(v, self.velocity_limit, vr)
     }
 }
-/// Sole height in the calcn frame (m).
-pub const SOLE_Y: f64 = -0.02;
+
+pub use crate::model::{sole_point, SOLE_Y};
+
 /// MTP joint (toes origin) position along the calcn x axis (m).
 const TOES_X: f64 = 0.1788;
 
@@ -84,16 +85,6 @@ const TOES_X: f64 = 0.1788;
 pub fn foot_scale(model: &Model, s: usize) -> crate::model::Result<f64> {
     let toes = model.body_id(&format!("toes_{}", ["r", "l"][s]))?;
     Ok(model.bodies[toes].pos.x / TOES_X)
-}
-
-/// `p` (calcn frame of foot `s`) projected onto the contact grid's sole plane
-/// `y = SOLE_Y − sole_offset_m[s]`.
-pub fn sole_point(model: &Model, s: usize, p: Vector3<f64>) -> crate::model::Result<Vector3<f64>> {
-    let off = *model
-        .sole_offset_m
-        .get(s)
-        .ok_or_else(|| crate::model::ModelError::Input(format!("foot index {s}")))?;
-    Ok(Vector3::new(p.x, SOLE_Y - off, p.z))
 }
 
 /// Foot side.

@@ -52,7 +52,7 @@ pub fn landmark_markers_with(
 ) -> Result<LandmarkSet> {
     let foot_point = |p: Vector3<f64>, s: usize| -> Result<Vector3<f64>> {
         if on_sole {
-            crate::dynamics::contact::sole_point(m, s, p)
+            crate::model::sole_point(m, s, p)
         } else {
             Ok(p)
         }

@@ -118,7 +118,7 @@ pub struct RegistrationOptions {
     /// The heel and toe markers have been projected onto the ground in flat stance
     /// (foot-marker plane correction, thesis §3.2.4): their landmark points are then
     /// the model's heel and toe points projected onto the sole
-    /// ([`crate::dynamics::contact::sole_point`]).
+    /// ([`crate::model::sole_point`]).
     pub foot_points_on_sole: bool,
 }
 

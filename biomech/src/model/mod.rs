@@ -700,5 +700,18 @@ impl Model {
     }
 }
 
+/// Sole height in the calcn frame (m): the plane the contact grid lies in.
+pub const SOLE_Y: f64 = -0.02;
+
+/// `p` (calcn frame of foot `s`, 0 right, 1 left) projected onto the sole plane
+/// `y = SOLE_Y − sole_offset_m[s]`.
+pub fn sole_point(model: &Model, s: usize, p: Vector3<f64>) -> Result<Vector3<f64>> {
+    let off = *model
+        .sole_offset_m
+        .get(s)
+        .ok_or_else(|| ModelError::Input(format!("foot index {s}")))?;
+    Ok(Vector3::new(p.x, SOLE_Y - off, p.z))
+}
+
 #[cfg(test)]
 mod tests;

@@ -25,7 +25,8 @@ use crate::context::{ContextCache, TrialContext};
 use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::metrics;
 use crate::settings::{FootSide, PipelineSettings};
-use crate::spec::{self, JobDef, StudySpec};
+use crate::schema::{JobDef, StudySpec};
+use crate::sample as spec;
 use crate::{plots, report, Error, Result};
 
 /// The grid axes of the kind's own parameters: the two offsets, degrees.

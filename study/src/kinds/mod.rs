@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::settings::PipelineSettings;
-use crate::spec::{JobDef, StudySpec};
+use crate::schema::{JobDef, StudySpec};
 use crate::{Error, Result};
 
 pub mod foot_posture;
@@ -98,6 +98,25 @@ pub fn built() -> Vec<&'static str> {
         .collect()
 }
 
+/// The report of a study of `kind` (its kind's table; the sample statistics for a kind
+/// this build does not know).
+pub fn report(kind: &str, rows: &[ExportRow]) -> String {
+    match lookup(kind) {
+        Some(k) => k.report(rows),
+        None => crate::report::sample_stats(rows),
+    }
+}
+
+/// Plots of a study of `kind` into `dir` (none for a kind this build does not know).
+/// A job whose plot cannot be drawn (an unreadable artifact) is skipped with a warning:
+/// plots are a by-product, never a reason to lose a study's other results.
+pub fn plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>> {
+    match lookup(kind) {
+        Some(k) => k.plots(rows, dir),
+        None => Ok(Vec::new()),
+    }
+}
+
 /// Runs one job of any kind: its settings from the spec and parameters, then the kind.
 pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
     let kind = require(&job.kind)?;
@@ -111,13 +130,7 @@ pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
     kind.run(cache, job, &settings)
 }
 
-/// Whether a job's parameters mark it as the study's baseline.
-pub fn is_baseline(params: &serde_json::Value) -> bool {
-    params
-        .get("baseline")
-        .and_then(serde_json::Value::as_bool)
-        .unwrap_or(false)
-}
+pub use crate::sample::is_baseline;
 
 /// The message of the kinds that need the IMU simulation and tracking stages.
 pub(crate) const NEEDS_TRACKING: &str =

@@ -16,7 +16,8 @@ use super::Kind;
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::settings::PipelineSettings;
-use crate::spec::{self, Distribution, JobDef, StudySpec};
+use crate::schema::{Distribution, JobDef, StudySpec};
+use crate::sample as spec;
 use crate::{report, Error, Result};
 
 /// The `monte_carlo` kind.

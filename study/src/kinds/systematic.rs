@@ -10,7 +10,8 @@ use super::Kind;
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::settings::PipelineSettings;
-use crate::spec::{self, JobDef, StudySpec};
+use crate::schema::{JobDef, StudySpec};
+use crate::sample as spec;
 use crate::{report, Error, Result};
 
 /// The `systematic` kind.

@@ -23,7 +23,8 @@ use crate::job::{ExportRow, JobInput, JobOutput, JobState};
 use crate::metrics::{self, COMPONENTS};
 use crate::report::{cell, group_by_params_except, label_with, several_trials};
 use crate::settings::PipelineSettings;
-use crate::spec::{self, JobDef, StudySpec};
+use crate::schema::{JobDef, StudySpec};
+use crate::sample as spec;
 use crate::{plots, report, Error, Result};
 
 /// The `validation` kind.

@@ -1,0 +1,397 @@
+//! Sample spaces of the study kinds: grid axes and their values, the cartesian grid,
+//! Monte Carlo distributions, job seeds, and the checks the kinds share. Every error
+//! names the file, the field and the value.
+
+use std::collections::BTreeMap;
+
+use serde_json::{json, Value};
+
+use crate::schema::{Axis, Distribution, Grid, JobDef, StudySpec};
+use crate::settings::PipelineSettings;
+use crate::{Error, Result};
+
+/// An error naming the spec file, a field and its value.
+pub(crate) fn spec_err(file: &str, field: &str, value: impl std::fmt::Display, why: &str) -> Error {
+    Error::Spec(format!("{file}: field `{field}` = {value}: {why}"))
+}
+
+/// Checks the Monte Carlo sample space of a spec (`[monte_carlo]`, no `[grid]`).
+pub(crate) fn validate_monte_carlo(spec: &StudySpec, file: &str) -> Result<()> {
+    if spec.grid.is_some() {
+        return Err(spec_err(
+            file,
+            "grid",
+            "[grid]",
+            &format!("a `{}` study takes [monte_carlo], not [grid]", spec.kind),
+        ));
+    }
+    let Some(mc) = &spec.monte_carlo else {
+        return Err(spec_err(
+            file,
+            "monte_carlo",
+            "(missing)",
+            &format!("a `{}` study needs [monte_carlo] with n", spec.kind),
+        ));
+    };
+    if mc.n == 0 {
+        return Err(spec_err(file, "monte_carlo.n", 0, "must be at least 1"));
+    }
+    for (name, d) in &mc.params {
+        let field = format!("monte_carlo.params.{name}");
+        match d {
+            Distribution::Uniform { min, max } => {
+                if !(min.is_finite() && max.is_finite() && min <= max) {
+                    return Err(spec_err(
+                        file,
+                        &field,
+                        format!("uniform [{min}, {max}]"),
+                        "needs finite min ≤ max",
+                    ));
+                }
+            }
+            Distribution::Normal { mean, sd } => {
+                if !(mean.is_finite() && sd.is_finite() && *sd >= 0.0) {
+                    return Err(spec_err(
+                        file,
+                        &field,
+                        format!("normal mean {mean} sd {sd}"),
+                        "needs finite mean and sd ≥ 0",
+                    ));
+                }
+            }
+            Distribution::Choice { values } => {
+                if values.is_empty() {
+                    return Err(spec_err(
+                        file,
+                        &format!("{field}.values"),
+                        "[]",
+                        "needs at least one value",
+                    ));
+                }
+                for v in values {
+                    scalar_json(v)
+                        .map_err(|why| spec_err(file, &format!("{field}.values"), v, &why))?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks the grid sample space of a kind that needs one (`[grid]`, no
+/// `[monte_carlo]`); returns the grid.
+pub(crate) fn require_grid<'a>(spec: &'a StudySpec, file: &str) -> Result<&'a Grid> {
+    if spec.monte_carlo.is_some() {
+        return Err(spec_err(
+            file,
+            "monte_carlo",
+            "[monte_carlo]",
+            &format!("a `{}` study takes [grid]", spec.kind),
+        ));
+    }
+    let Some(g) = &spec.grid else {
+        return Err(spec_err(
+            file,
+            "grid",
+            "(missing)",
+            &format!("a `{}` study needs [[grid.axis]] entries", spec.kind),
+        ));
+    };
+    validate_grid(g, file)?;
+    Ok(g)
+}
+
+/// The axes of a study kind whose jobs take no parameters of their own beyond `own`
+/// (validation: none; foot posture: its two offsets, both required) must each name a
+/// `[pipeline]` setting, and every value must make valid settings — an axis the
+/// pipeline would not read must not silently run the same job N times.
+pub(crate) fn validate_setting_axes(
+    spec: &StudySpec,
+    g: &Grid,
+    file: &str,
+    own: &[&str],
+) -> Result<()> {
+    let known = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
+    let base =
+        json!({ "pipeline": serde_json::to_value(&spec.pipeline).expect("settings serialize") });
+    for name in own {
+        if !g.axis.iter().any(|a| a.name == *name) {
+            return Err(spec_err(
+                file,
+                "grid.axis",
+                format!("(no `{name}`)"),
+                &format!(
+                    "a `{}` study needs a [[grid.axis]] named `{name}`",
+                    spec.kind
+                ),
+            ));
+        }
+    }
+    for (i, a) in g.axis.iter().enumerate() {
+        if own.contains(&a.name.as_str()) {
+            // The kind's own parameters are angles: numbers.
+            if let Some(v) = axis_values(a, file, i)?.iter().find(|v| !v.is_number()) {
+                return Err(spec_err(
+                    file,
+                    &format!("grid.axis[{i}] ({}).values", a.name),
+                    v,
+                    "must be numbers",
+                ));
+            }
+            continue;
+        }
+        let field = format!("grid.axis[{i}].name");
+        if known.get(&a.name).is_none() {
+            let mut names: Vec<&str> = own.to_vec();
+            if let Some(o) = known.as_object() {
+                names.extend(o.keys().map(String::as_str));
+            }
+            return Err(spec_err(
+                file,
+                &field,
+                &a.name,
+                &format!(
+                    "not a parameter of a `{}` study: an axis must be one of {}",
+                    spec.kind,
+                    names.join(", ")
+                ),
+            ));
+        }
+        // A hand-written list is checked value by value; a min/max/step range by its ends
+        // and first step (the settings' checks are ranges and integrality), so that a
+        // long range costs no more than a short one.
+        let values = axis_values(a, file, i)?;
+        let probe: Vec<&Value> = if a.values.is_some() || values.len() <= 3 {
+            values.iter().collect()
+        } else {
+            vec![&values[0], &values[1], &values[values.len() - 1]]
+        };
+        for v in probe {
+            let params = json!({ a.name.clone(): v.clone() });
+            crate::settings::job_settings(&base, &params).map_err(|e| {
+                spec_err(
+                    file,
+                    &format!("grid.axis[{i}] ({}).values", a.name),
+                    v,
+                    &e.to_string(),
+                )
+            })?;
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn scalar_json(v: &toml::Value) -> std::result::Result<Value, String> {
+    match v {
+        toml::Value::Integer(i) => Ok(json!(*i as f64)),
+        toml::Value::Float(f) if f.is_finite() => Ok(json!(*f)),
+        toml::Value::Float(f) => Err(format!("{f} is not a finite number")),
+        toml::Value::String(s) => Ok(json!(s)),
+        toml::Value::Boolean(b) => Ok(json!(b)),
+        other => Err(format!(
+            "{} is not a number, string or boolean",
+            other.type_str()
+        )),
+    }
+}
+
+/// Number of grid values an axis has (validated).
+pub(crate) fn axis_values(a: &Axis, file: &str, i: usize) -> Result<Vec<Value>> {
+    let field = |f: &str| format!("grid.axis[{i}] ({}).{f}", a.name);
+    if let Some(values) = &a.values {
+        if a.min.is_some() || a.max.is_some() || a.step.is_some() {
+            return Err(spec_err(
+                file,
+                &field("values"),
+                "values with min/max/step",
+                "give either `values` or `min`, `max` and `step`",
+            ));
+        }
+        if values.is_empty() {
+            return Err(spec_err(file, &field("values"), "[]", "empty grid axis"));
+        }
+        return values
+            .iter()
+            .map(|v| scalar_json(v).map_err(|why| spec_err(file, &field("values"), v, &why)))
+            .collect();
+    }
+    let (Some(min), Some(max), Some(step)) = (a.min, a.max, a.step) else {
+        return Err(spec_err(
+            file,
+            &field("min/max/step"),
+            "(missing)",
+            "an axis needs `min`, `max` and `step`, or `values`",
+        ));
+    };
+    for (n, v) in [("min", min), ("max", max), ("step", step)] {
+        if !v.is_finite() {
+            return Err(spec_err(file, &field(n), v, "must be a finite number"));
+        }
+    }
+    if step <= 0.0 {
+        return Err(spec_err(file, &field("step"), step, "must be > 0"));
+    }
+    if max < min {
+        return Err(spec_err(
+            file,
+            &field("max"),
+            max,
+            &format!("empty grid: max < min = {min}"),
+        ));
+    }
+    let n = ((max - min) / step + 1e-9).floor() as u64 + 1;
+    if n > 10_000_000 {
+        return Err(spec_err(
+            file,
+            &field("step"),
+            step,
+            "gives more than 10 million values",
+        ));
+    }
+    Ok((0..n)
+        .map(|k| {
+            // Round to 1e-9 so 2.5-steps print as 2.5, not 2.4999999.
+            let v = min + k as f64 * step;
+            json!((v * 1e9).round() / 1e9)
+        })
+        .collect())
+}
+
+pub(crate) fn validate_grid(g: &Grid, file: &str) -> Result<()> {
+    if g.axis.is_empty() {
+        return Err(spec_err(
+            file,
+            "grid.axis",
+            "[]",
+            "empty grid: add at least one [[grid.axis]]",
+        ));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    let mut total: u64 = 1;
+    for (i, a) in g.axis.iter().enumerate() {
+        if a.name.trim().is_empty() {
+            return Err(spec_err(
+                file,
+                &format!("grid.axis[{i}].name"),
+                "\"\"",
+                "must be non-empty",
+            ));
+        }
+        if !seen.insert(a.name.clone()) {
+            return Err(spec_err(
+                file,
+                &format!("grid.axis[{i}].name"),
+                &a.name,
+                "appears twice",
+            ));
+        }
+        total = total.saturating_mul(axis_values(a, file, i)?.len() as u64);
+    }
+    if total > 10_000_000 {
+        return Err(spec_err(
+            file,
+            "grid",
+            total,
+            "more than 10 million samples",
+        ));
+    }
+    Ok(())
+}
+
+/// SplitMix64 finaliser: a well-mixed 64-bit hash of a 64-bit value.
+pub fn splitmix64(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+/// The seed of job `index` of a study with seed `study_seed`.
+pub fn job_seed(study_seed: u64, index: u64) -> u64 {
+    splitmix64(study_seed ^ splitmix64(index.wrapping_add(1)))
+}
+
+/// A job of index `index` with its seed from the study's.
+pub(crate) fn job_def(
+    spec: &StudySpec,
+    index: u64,
+    params: Value,
+    depends_on: Option<u64>,
+) -> JobDef {
+    JobDef {
+        index,
+        baseline: is_baseline(&params),
+        params,
+        seed: job_seed(spec.seed, index),
+        depends_on,
+    }
+}
+
+/// Whether a job's parameters mark it as the study's baseline.
+pub fn is_baseline(params: &Value) -> bool {
+    params
+        .get("baseline")
+        .and_then(Value::as_bool)
+        .unwrap_or(false)
+}
+
+/// The points of the spec's grid (first axis slowest); one empty point without a grid.
+pub(crate) fn grid_points(spec: &StudySpec) -> Vec<BTreeMap<String, Value>> {
+    match &spec.grid {
+        Some(g) => {
+            let axes: Vec<(String, Vec<Value>)> = g
+                .axis
+                .iter()
+                .enumerate()
+                .map(|(i, a)| (a.name.clone(), axis_values(a, "", i).unwrap_or_default()))
+                .collect();
+            cartesian(&axes)
+        }
+        None => vec![BTreeMap::new()],
+    }
+}
+
+/// Number of points of the spec's grid (1 without a grid).
+pub(crate) fn grid_size(spec: &StudySpec) -> u64 {
+    spec.grid
+        .as_ref()
+        .map(|g| {
+            g.axis
+                .iter()
+                .enumerate()
+                .map(|(i, a)| axis_values(a, "", i).map(|v| v.len() as u64).unwrap_or(0))
+                .product::<u64>()
+        })
+        .unwrap_or(1)
+}
+
+/// A baseline job (index 0), then one job per grid point depending on it.
+pub(crate) fn baseline_then_grid(spec: &StudySpec) -> Vec<JobDef> {
+    let mut jobs = vec![job_def(spec, 0, json!({ "baseline": true }), None)];
+    for p in grid_points(spec) {
+        let index = jobs.len() as u64;
+        jobs.push(job_def(
+            spec,
+            index,
+            Value::Object(p.into_iter().collect()),
+            Some(0),
+        ));
+    }
+    jobs
+}
+
+fn cartesian(axes: &[(String, Vec<Value>)]) -> Vec<BTreeMap<String, Value>> {
+    let mut out = vec![BTreeMap::new()];
+    for (name, values) in axes {
+        let mut next = Vec::with_capacity(out.len() * values.len());
+        for base in &out {
+            for v in values {
+                let mut m = base.clone();
+                m.insert(name.clone(), v.clone());
+                next.push(m);
+            }
+        }
+        out = next;
+    }
+    out
+}

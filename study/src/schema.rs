@@ -1,0 +1,127 @@
+//! The study spec as written in its TOML file, and an enumerated job. Plain data with
+//! serde; the checks are in [`crate::spec::validate`] and the kinds.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+use crate::settings::PipelineSettings;
+
+/// Subject data that overrides what the trial file says.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SubjectOverrides {
+    /// Body mass, kg (default: the trial's PROCESSING:Bodymass).
+    pub mass_kg: Option<f64>,
+    /// Height, m (default: the trial's PROCESSING:Height).
+    pub height_m: Option<f64>,
+}
+
+/// One grid axis: numeric `min`/`max`/`step`, or explicit `values`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Axis {
+    /// Parameter name, e.g. `theta_seg_deg` or `segment`.
+    pub name: String,
+    /// Lower end (inclusive).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min: Option<f64>,
+    /// Upper end (inclusive when reached by whole steps).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max: Option<f64>,
+    /// Step, > 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step: Option<f64>,
+    /// Explicit values (numbers or strings) instead of min/max/step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub values: Option<Vec<toml::Value>>,
+}
+
+/// A grid sample space: the cartesian product of its axes (first axis slowest).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Grid {
+    /// The axes.
+    #[serde(default)]
+    pub axis: Vec<Axis>,
+}
+
+/// A distribution of one Monte Carlo parameter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "distribution", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Distribution {
+    /// Uniform on [min, max].
+    Uniform { min: f64, max: f64 },
+    /// Normal with mean and standard deviation.
+    Normal { mean: f64, sd: f64 },
+    /// One of the values, equally likely.
+    Choice { values: Vec<toml::Value> },
+}
+
+/// A Monte Carlo sample space.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MonteCarlo {
+    /// Number of samples, ≥ 1.
+    pub n: u64,
+    /// Per-parameter distributions, drawn in name order from the job's seed.
+    #[serde(default)]
+    pub params: BTreeMap<String, Distribution>,
+}
+
+/// A study spec as written in the TOML file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudySpec {
+    /// Study name, unique in a database.
+    pub name: String,
+    /// Seed from which every job's random draws derive.
+    pub seed: u64,
+    /// Study kind: a name of [`crate::kinds::REGISTRY`].
+    pub kind: String,
+    /// Trial file(s), relative to the spec file.
+    pub trials: Vec<PathBuf>,
+    /// Optional model files served to workers (default: the model built into the worker).
+    #[serde(default)]
+    pub model_files: Vec<PathBuf>,
+    /// Leasing priority relative to other active studies (≥ 1).
+    #[serde(default = "default_priority")]
+    pub priority: u32,
+    /// Attempts before a job is failed (≥ 1).
+    #[serde(default = "default_max_attempts")]
+    pub max_attempts: u32,
+    /// Subject overrides.
+    #[serde(default)]
+    pub subject: SubjectOverrides,
+    /// Grid sample space (validation, foot_posture, systematic).
+    #[serde(default)]
+    pub grid: Option<Grid>,
+    /// Monte Carlo sample space (monte_carlo).
+    #[serde(default)]
+    pub monte_carlo: Option<MonteCarlo>,
+    /// Pipeline settings.
+    #[serde(default)]
+    pub pipeline: PipelineSettings,
+}
+
+fn default_priority() -> u32 {
+    1
+}
+fn default_max_attempts() -> u32 {
+    3
+}
+
+/// One enumerated job.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobDef {
+    pub index: u64,
+    /// JSON object of parameters.
+    pub params: Value,
+    pub seed: u64,
+    /// Baseline job index this job depends on.
+    pub depends_on: Option<u64>,
+    /// Whether this is the study's baseline job.
+    pub baseline: bool,
+}
