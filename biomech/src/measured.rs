@@ -13,17 +13,15 @@
 //!    outline shrunk by `sole_plate_margin_m` (the shoe reaches past the grid's edge
 //!    points). Otherwise part of the load may be on the floor or a neighbouring plate
 //!    (toes over the front edge at push-off) and the plate reads less than the foot
-//!    carries: on the bundled trial the last right step has its toes over plate 4's
-//!    edge, where the plate reads 0.75 BW in single support while Vicon's own
-//!    CentreOfMass gives m(g + z̈) ≈ 1.0 BW;
+//!    carries — in single support clearly less than the m(g + z̈) of the body's CoM;
 //! 2. the other foot, when no plate carries it, is not possibly on the floor: it has no
 //!    grid point that the contact model would let carry load (non-zero strength by the
 //!    height and velocity windows, eq. 3.1–3.4, velocities by central differences), and
 //!    the file's gait events (when it has them) do not put it in stance. The foot
 //!    markers alone miss the last frames before toe-off, when the foot pivots on its toes
 //!    and every marker has left its stance height, and the contact model misses the toes
-//!    that the 5 Hz kinematics already lift (bundled trial: Left Foot Off at frame 55,
-//!    the right plate reads 0.1 BW less than the dynamics need at frames 53–54).
+//!    that the 5 Hz kinematics already lift (then the other foot's plate reads less than
+//!    the dynamics need in the frames before the event).
 //!
 //! # Body mass from the plates
 //! Over a stretch `[a, b)` of frames in which every foot is on a plate or certainly in

@@ -17,9 +17,9 @@ use sha2::{Digest, Sha256};
 use crate::kinds::{self, Kind};
 use crate::{Error, Result};
 
+use crate::sample::spec_err;
 pub use crate::sample::{job_seed, splitmix64};
 pub use crate::schema::*;
-use crate::sample::spec_err;
 
 /// An input file of a study, read and hashed.
 #[derive(Debug, Clone)]

@@ -2,8 +2,8 @@
 //!
 //! The MyoLeg model ends at a rigid HAT (head-arms-trunk). With the arms frozen into it,
 //! the model has no arm swing, so the angular momentum that the swinging arms carry about
-//! the vertical (opposite to the legs') is missing and the ground has to supply it: on the
-//! bundled walk the predicted free moment was 3–5× the measured one. Where the trial has
+//! the vertical (opposite to the legs') is missing and the ground has to supply it, as a
+//! predicted free moment several times the measured one. Where the trial has
 //! the arm markers, each arm segment (upper arm, forearm, hand; Dumas 2007 parameters,
 //! [`crate::model::bsip`]) is taken out of the HAT and moved along its markers instead:
 //!

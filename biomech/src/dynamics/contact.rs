@@ -14,7 +14,7 @@
 //! count: a near-square `rows × cols` grid over the same outline (rows along the foot).
 //! These lengths are the unscaled MyoLeg foot's also on a scaled model (scaling the grid
 //! by [`foot_scale`] shortens it and, with the fixed MTP joint, ends push-off contact
-//! earlier: Fz r 0.972 → 0.955 and 46 → 63 residual frames on the bundled trial). The
+//! earlier, with more frames needing the residual actuators). The
 //! grid is lowered by [`Model::sole_offset_m`] (the shoe sole measured in flat stance).
 //!
 //! # Strength (eq. 3.1–3.4)

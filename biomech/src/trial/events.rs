@@ -214,8 +214,8 @@ pub fn compare_events(
 
 #[cfg(test)]
 mod tests {
-    use super::super::testdata::trial;
     use super::*;
+    use crate::testdata::trial;
 
     #[test]
     fn events_from_bundled_file() {

@@ -387,8 +387,8 @@ impl Trial {
 #[allow(clippy::needless_range_loop)]
 mod tests {
     use super::super::gaps::GapOptions;
-    use super::super::testdata::trial;
     use super::*;
+    use crate::testdata::trial;
 
     fn setup() -> (FootForces, ContactComparison) {
         let t = trial();
@@ -458,8 +458,8 @@ mod tests {
     fn plate_forces_reproduce_vicon_within_contact_without_auto_zero() {
         // Vicon did not zero the plates, so compare with auto-zero off: per plate,
         // during its contact, all three components within 0.02 N/kg RMS.
-        use super::super::testdata::bytes;
         use super::super::TrialOptions;
+        use crate::testdata::bytes;
         let mut o = TrialOptions::default();
         o.plate.auto_zero_max_n = 0.0;
         let t = Trial::from_c3d_bytes(bytes(), "x.c3d", &o).unwrap();

@@ -30,13 +30,13 @@
 //! Analog samples are averaged to marker rate over one frame period *centred* on the
 //! frame instant ([`AnalogAveraging::Centred`], default) — averaging the block stored
 //! with the frame instead would lag by 4.5 ms at 1000/100 Hz; Vicon's own GRF outputs
-//! in the bundled file use the sample at the frame instant (r = 0.9993 against it vs
-//! 0.991 for the lagged block mean). If `FORCE_PLATFORM:ZERO`
+//! use the sample at the frame instant (a test compares both against them). If
+//! `FORCE_PLATFORM:ZERO`
 //! gives a valid frame range `[z0, z1]` (1-based, z0 ≥ 1, z1 ≥ z0) and
 //! [`ForcePlateOptions::apply_zero`] is set, the mean over that range is subtracted.
 //! Then the automatic offset removal of [`ForcePlateOptions::auto_zero_max_n`]: the
 //! quietest window whose mean vertical force is below that bound (an unloaded plate
-//! with amplifier offset — plate 3 of the bundled trial reads a steady ≈ 31–36 N) is
+//! with amplifier offset, reading a steady few tens of newtons) is
 //! subtracted as the baseline. Zeroing acts on the plate-frame `(F, M)`, which is
 //! linear in the channels, so it is the same as zeroing the channels.
 //!
@@ -643,8 +643,8 @@ pub fn intervals(mask: &[bool]) -> Vec<(usize, usize)> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testdata::trial;
     use super::*;
+    use crate::testdata::trial;
 
     /// Analog data of one frame, one sample per channel.
     fn one_frame_analog(vals: &[f64]) -> AnalogData {
@@ -880,8 +880,8 @@ mod tests {
 
     #[test]
     fn origin_with_the_other_sign_is_flipped_and_gives_the_same_result() {
-        use super::super::testdata::{bytes, param_data_offset};
         use super::super::{Trial, TrialOptions};
+        use crate::testdata::{bytes, param_data_offset};
         let mut b = bytes().to_vec();
         let off = param_data_offset(&b, "FORCE_PLATFORM", "ORIGIN");
         for k in 0..3 {

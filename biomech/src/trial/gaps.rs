@@ -343,9 +343,9 @@ impl NaturalSpline {
 #[cfg(test)]
 #[allow(clippy::needless_range_loop)]
 mod tests {
-    use super::super::testdata::{bytes, trial};
     use super::super::{Trial, TrialOptions};
     use super::*;
+    use crate::testdata::{bytes, trial};
 
     #[test]
     fn spline_reproduces_cubic_between_knots_and_natural_ends() {

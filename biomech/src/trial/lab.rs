@@ -374,7 +374,7 @@ mod tests {
     /// setting overrides; a non-finite corner is skipped, not fed to the plane fit.
     #[test]
     fn detect_on_the_bundled_file() {
-        let b = super::super::testdata::bytes();
+        let b = crate::testdata::bytes();
         let params = ParamTable::parse(b).unwrap();
         let n = super::super::forceplate::get_plate_num(&params);
         let markers = [[0.0, 0.0, 900.0], [f64::NAN; 3]];
@@ -399,7 +399,7 @@ mod tests {
         assert_eq!(f.up, "-z");
         // a NaN corner: that plate is left out of the normals and the plane fit
         let mut bad = b.to_vec();
-        let off = super::super::testdata::param_data_offset(&bad, "FORCE_PLATFORM", "CORNERS");
+        let off = crate::testdata::param_data_offset(&bad, "FORCE_PLATFORM", "CORNERS");
         bad[off..off + 4].copy_from_slice(&f32::NAN.to_le_bytes());
         let params = ParamTable::parse(&bad).unwrap();
         let (normals, corners) = plate_normals(&params, n);

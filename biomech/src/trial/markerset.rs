@@ -339,8 +339,8 @@ impl MarkerSet {
 
 #[cfg(test)]
 mod tests {
-    use super::super::testdata::trial;
     use super::*;
+    use crate::testdata::trial;
 
     #[test]
     fn builtins_parse_and_match_the_trial() {

@@ -707,78 +707,9 @@ fn is_segment_axis(label: &str, labels: &[String]) -> bool {
 }
 
 #[cfg(test)]
-pub(crate) mod testdata {
-    use super::*;
-    use std::sync::OnceLock;
-
-    pub const PATH: &str = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../data/gait/overground_pig_fullbody.c3d"
-    );
-
-    pub fn bytes() -> &'static [u8] {
-        static B: OnceLock<Vec<u8>> = OnceLock::new();
-        B.get_or_init(|| std::fs::read(PATH).expect("bundled C3D"))
-    }
-
-    /// Finds the byte offset of parameter `name` of the group with id `gid` and
-    /// returns the offset of its data (after type/dims).
-    pub fn param_data_offset(b: &[u8], group: &str, name: &str) -> usize {
-        let start = (b[0] as usize - 1) * 512 + 4;
-        let mut p = start;
-        let mut gid = 0i8;
-        // first pass: group id
-        loop {
-            let nl = (b[p] as i8).unsigned_abs() as usize;
-            let id = b[p + 1] as i8;
-            if nl == 0 {
-                break;
-            }
-            let nm = std::str::from_utf8(&b[p + 2..p + 2 + nl]).unwrap();
-            let q = p + 2 + nl;
-            if id < 0 && nm == group {
-                gid = -id;
-            }
-            let next = i16::from_le_bytes([b[q], b[q + 1]]);
-            if next <= 0 {
-                break;
-            }
-            p = q + next as usize;
-        }
-        assert!(gid > 0, "group {group}");
-        let mut p = start;
-        loop {
-            let nl = (b[p] as i8).unsigned_abs() as usize;
-            let id = b[p + 1] as i8;
-            let nm = std::str::from_utf8(&b[p + 2..p + 2 + nl]).unwrap();
-            let q = p + 2 + nl;
-            if id == gid && nm == name {
-                let nd = b[q + 3] as usize;
-                return q + 4 + nd;
-            }
-            let next = i16::from_le_bytes([b[q], b[q + 1]]);
-            assert!(next > 0, "parameter {group}:{name} not found");
-            p = q + next as usize;
-        }
-    }
-
-    pub fn trial() -> &'static Trial {
-        static T: OnceLock<Trial> = OnceLock::new();
-        T.get_or_init(|| {
-            Trial::from_c3d_bytes(
-                bytes(),
-                "overground_pig_fullbody.c3d",
-                &TrialOptions::default(),
-            )
-            .expect("bundled trial loads")
-        })
-    }
-}
-
-#[cfg(test)]
 mod tests {
-    use super::testdata::*;
     use super::*;
+    use crate::testdata::*;
 
     #[test]
     fn loads_bundled_trial() {
@@ -997,7 +928,7 @@ mod tests {
                 }
             }
         }
-        let corners = testdata::param_data_offset(&b, "FORCE_PLATFORM", "CORNERS");
+        let corners = crate::testdata::param_data_offset(&b, "FORCE_PLATFORM", "CORNERS");
         let n_plates = params.get("FORCE_PLATFORM", "USED").unwrap().ints()[0] as usize;
         for c in 0..4 * n_plates {
             swap(&mut b, corners + 12 * c);

@@ -460,8 +460,8 @@ pub fn plate_csv(series: &[PlateSeries], marker_rate_hz: f64, first_frame: usize
 
 #[cfg(test)]
 mod tests {
-    use super::super::testdata::trial;
     use super::*;
+    use crate::testdata::trial;
 
     #[test]
     fn report_on_bundled_trial() {

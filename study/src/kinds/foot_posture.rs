@@ -24,9 +24,9 @@ use super::Kind;
 use crate::context::{ContextCache, TrialContext};
 use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::metrics;
-use crate::settings::{FootSide, PipelineSettings};
-use crate::schema::{JobDef, StudySpec};
 use crate::sample as spec;
+use crate::schema::{JobDef, StudySpec};
+use crate::settings::{FootSide, PipelineSettings};
 use crate::{plots, report, Error, Result};
 
 /// The grid axes of the kind's own parameters: the two offsets, degrees.

@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
-use crate::settings::PipelineSettings;
 use crate::schema::{JobDef, StudySpec};
+use crate::settings::PipelineSettings;
 use crate::{Error, Result};
 
 pub mod foot_posture;

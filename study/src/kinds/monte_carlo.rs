@@ -15,9 +15,9 @@ use serde_json::{json, Value};
 use super::Kind;
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
-use crate::settings::PipelineSettings;
-use crate::schema::{Distribution, JobDef, StudySpec};
 use crate::sample as spec;
+use crate::schema::{Distribution, JobDef, StudySpec};
+use crate::settings::PipelineSettings;
 use crate::{report, Error, Result};
 
 /// The `monte_carlo` kind.

@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use super::Kind;
 use crate::context::ContextCache;
 use crate::job::{ExportRow, JobInput, JobOutput};
-use crate::settings::PipelineSettings;
-use crate::schema::{JobDef, StudySpec};
 use crate::sample as spec;
+use crate::schema::{JobDef, StudySpec};
+use crate::settings::PipelineSettings;
 use crate::{report, Error, Result};
 
 /// The `systematic` kind.

@@ -22,9 +22,9 @@ use crate::context::{ContextCache, TrialContext};
 use crate::job::{ExportRow, JobInput, JobOutput, JobState};
 use crate::metrics::{self, COMPONENTS};
 use crate::report::{cell, group_by_params_except, label_with, several_trials};
-use crate::settings::PipelineSettings;
-use crate::schema::{JobDef, StudySpec};
 use crate::sample as spec;
+use crate::schema::{JobDef, StudySpec};
+use crate::settings::PipelineSettings;
 use crate::{plots, report, Error, Result};
 
 /// The `validation` kind.
