@@ -78,3 +78,17 @@ fn unknown_study_and_missing_database_are_clear_errors() {
         "{err}"
     );
 }
+
+/// A valid study of a kind this build's workers do not run: `run` says so (kind and the
+/// missing stages) before it writes anything, instead of waiting for ever.
+#[test]
+fn run_refuses_a_kind_its_local_workers_cannot_run() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("walk.c3d"), b"not really a c3d").unwrap();
+    let (ok, err) = run_with(dir.path(), GOOD);
+    assert!(!ok, "a systematic study ran on a build without tracking");
+    for n in ["study.toml", "systematic", "IMU simulation"] {
+        assert!(err.contains(n), "message lacks {n:?}: {err}");
+    }
+    assert!(!dir.path().join("q.db").exists(), "database written");
+}

@@ -9,7 +9,7 @@
 //! - [`job`]: a job as a kind's run sees it, its output, the job states and an exported
 //!   row;
 //! - [`context`]: the per-trial context the jobs of a study share, cached per input;
-//! - [`check`]: `check-trial`;
+//! - [`check`]: the `check-trial` command;
 //! - [`metrics`]: metric names and the metric groups every kind writes;
 //! - [`kinds`]: the study kinds, one file each, and their registry;
 //! - [`report`] and [`plots`]: the table and SVG helpers the kinds draw with.

@@ -9,7 +9,7 @@ use crate::model::scaling::{Anthropometry, JointCentres, Landmarks, MarkerTable,
 use crate::model::{Model, ModelError, HAT};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
-mod tests {
+mod cases {
     use super::*;
 
     fn synthetic_markers(m: &Model) -> Vec<ModelMarker> {
@@ -420,7 +420,7 @@ mod scratch_diag {
     #[test]
     #[ignore]
     fn hat_diag() {
-        let (r, _) = super::tests::run_bundled(0);
+        let (r, _) = super::cases::run_bundled(0);
         let p = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../data/gait/overground_pig_fullbody.c3d"
