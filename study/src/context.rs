@@ -43,16 +43,6 @@ impl std::ops::Deref for TrialContext {
     }
 }
 
-/// The study's subject overrides (`[subject] mass_kg`, `height_m`) from a normalized
-/// spec.
-pub fn subject_overrides(spec: &Value) -> (Option<f64>, Option<f64>) {
-    let s = spec.get("subject");
-    (
-        s.and_then(|s| s.get("mass_kg")).and_then(Value::as_f64),
-        s.and_then(|s| s.get("height_m")).and_then(Value::as_f64),
-    )
-}
-
 impl TrialContext {
     /// Builds the context from a trial file's bytes.
     pub fn build(
@@ -118,7 +108,7 @@ impl ContextCache {
                 job.index
             ))
         })?;
-        let (mass, height) = subject_overrides(&job.spec);
+        let (mass, height) = (job.spec.subject.mass_kg, job.spec.subject.height_m);
         // Every setting and override, so that no setting which shapes the reference
         // (marker set, gaps, filter, corrections, mass convention, …) can be missed.
         let key = format!(

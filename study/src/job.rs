@@ -34,7 +34,7 @@ pub struct JobInput {
     /// Parameters of this sample (JSON object).
     pub params: serde_json::Value,
     /// The normalized study spec (JSON).
-    pub spec: serde_json::Value,
+    pub spec: crate::schema::StoredSpec,
     pub inputs: Vec<LocalInput>,
     /// Index of the baseline job and its result, when the job depends on one.
     pub baseline: Option<(u64, JobOutput)>,

@@ -112,8 +112,10 @@ pub(crate) fn validate_setting_axes(
     own: &[&str],
 ) -> Result<()> {
     let known = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
-    let base =
-        json!({ "pipeline": serde_json::to_value(&spec.pipeline).expect("settings serialize") });
+    let base = match serde_json::to_value(&spec.pipeline).expect("settings serialize") {
+        Value::Object(m) => m,
+        _ => unreachable!("settings serialize to a table"),
+    };
     for name in own {
         if !g.axis.iter().any(|a| a.name == *name) {
             return Err(spec_err(

@@ -106,6 +106,63 @@ pub struct StudySpec {
     pub pipeline: PipelineSettings,
 }
 
+/// An input file as the stored spec names it: its file name and content hash.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StoredInput {
+    pub name: String,
+    pub sha256: String,
+}
+
+/// A study spec as the queue stores it and a worker receives it with every job: the
+/// spec with its input paths replaced by names and content hashes
+/// ([`crate::spec::prepare`]). The `[pipeline]` table stays a table: a job's settings
+/// are it with the job's setting parameters on top ([`crate::settings::job_settings`]),
+/// so a value this build does not know is that job's `Unsupported`, not a refusal of
+/// the whole lease.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredSpec {
+    pub name: String,
+    pub seed: u64,
+    pub kind: String,
+    pub trials: Vec<StoredInput>,
+    #[serde(default)]
+    pub model_files: Vec<StoredInput>,
+    #[serde(default = "default_priority")]
+    pub priority: u32,
+    #[serde(default = "default_max_attempts")]
+    pub max_attempts: u32,
+    #[serde(default)]
+    pub subject: SubjectOverrides,
+    #[serde(default)]
+    pub grid: Option<Grid>,
+    #[serde(default)]
+    pub monte_carlo: Option<MonteCarlo>,
+    #[serde(default)]
+    pub pipeline: serde_json::Map<String, Value>,
+}
+
+impl StoredSpec {
+    /// The stored form of a bare `[pipeline]` table (tests and tools that run one job).
+    pub fn with_pipeline(kind: &str, pipeline: Value) -> StoredSpec {
+        StoredSpec {
+            name: "job".into(),
+            seed: 0,
+            kind: kind.into(),
+            trials: Vec::new(),
+            model_files: Vec::new(),
+            priority: default_priority(),
+            max_attempts: default_max_attempts(),
+            subject: SubjectOverrides::default(),
+            grid: None,
+            monte_carlo: None,
+            pipeline: match pipeline {
+                Value::Object(m) => m,
+                _ => serde_json::Map::new(),
+            },
+        }
+    }
+}
+
 fn default_priority() -> u32 {
     1
 }

@@ -326,15 +326,13 @@ impl PipelineSettings {
 /// Settings of one job: the study's `[pipeline]` table with the job's parameters that
 /// name settings applied on top. Errors name the parameter; a value this build does not
 /// know (an enum value of a newer build) is [`Error::Unsupported`].
-pub fn job_settings(spec: &Value, params: &Value) -> Result<PipelineSettings> {
-    let mut base = spec
-        .get("pipeline")
-        .cloned()
-        .unwrap_or(Value::Object(Default::default()));
+pub fn job_settings(
+    pipeline: &serde_json::Map<String, Value>,
+    params: &Value,
+) -> Result<PipelineSettings> {
+    let mut obj = pipeline.clone();
     let known = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
-    if let (Some(obj), Some(p), Some(k)) =
-        (base.as_object_mut(), params.as_object(), known.as_object())
-    {
+    if let (Some(p), Some(k)) = (params.as_object(), known.as_object()) {
         for (name, v) in p {
             if k.contains_key(name) {
                 // Grid values arrive as f64; integer settings want integers.
@@ -350,7 +348,7 @@ pub fn job_settings(spec: &Value, params: &Value) -> Result<PipelineSettings> {
             }
         }
     }
-    let s: PipelineSettings = serde_json::from_value(base)
+    let s: PipelineSettings = serde_json::from_value(Value::Object(obj))
         .map_err(|e| Error::Unsupported(format!("pipeline settings of this job: {e}")))?;
     s.validate()?;
     Ok(s)

@@ -350,6 +350,37 @@ values = ["anterior", "lateral"]
         assert_ne!(a[1].params, a[2].params);
     }
 
+    /// What the queue stores and sends with every job reads back as the typed stored
+    /// spec: inputs by name and hash, the subject and the `[pipeline]` table.
+    #[test]
+    fn normalized_spec_reads_as_the_stored_spec() {
+        let text = format!(
+            "{BASE}[subject]\nmass_kg = 61.5\n[pipeline]\nfriction_model = \"actuators\"\n"
+        );
+        let p = prepare(&text, "s.toml", &contents()).unwrap();
+        let wire = canonical_json(&p.normalized);
+        let s: StoredSpec = serde_json::from_str(&wire).unwrap();
+        assert_eq!(
+            (s.name.as_str(), s.seed, s.kind.as_str()),
+            ("t", 7, "systematic")
+        );
+        assert_eq!(
+            s.trials,
+            vec![StoredInput {
+                name: "walk.c3d".into(),
+                sha256: sha256_hex(b"abc")
+            }]
+        );
+        assert_eq!(s.subject.mass_kg, Some(61.5));
+        assert_eq!(s.grid, p.spec.grid);
+        let settings = crate::settings::job_settings(&s.pipeline, &json!({})).unwrap();
+        assert_eq!(settings, p.spec.pipeline);
+        assert_eq!(
+            settings.friction_model,
+            crate::settings::FrictionModel::Actuators
+        );
+    }
+
     #[test]
     fn hash_ignores_paths_but_not_content() {
         let a = prepare(BASE, "s.toml", &contents()).unwrap();

@@ -475,7 +475,7 @@ async fn fetch_input(
 fn job_input(j: &pb::Job, inputs: Vec<LocalInput>) -> std::result::Result<JobInput, String> {
     let params = serde_json::from_str(&j.params_json)
         .map_err(|e| format!("job {}: bad params_json: {e}", j.index))?;
-    let spec = serde_json::from_str(&j.spec_json)
+    let spec: i2s_study::schema::StoredSpec = serde_json::from_str(&j.spec_json)
         .map_err(|e| format!("job {}: bad spec_json: {e}", j.index))?;
     let baseline = match (j.baseline_index, &j.baseline_result) {
         (Some(i), Some(r)) => Some((

@@ -102,7 +102,7 @@ mod tests {
             seed: 1,
             kind: kind.into(),
             params: json!({}),
-            spec: json!({ "pipeline": pipeline }),
+            spec: i2s_study::schema::StoredSpec::with_pipeline(kind, pipeline),
             inputs: vec![LocalInput {
                 role: "trial".into(),
                 name: "walk.c3d".into(),

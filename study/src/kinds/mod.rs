@@ -126,7 +126,7 @@ pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
             kind.name()
         )));
     }
-    let settings = crate::settings::job_settings(&job.spec, &job.params)?;
+    let settings = crate::settings::job_settings(&job.spec.pipeline, &job.params)?;
     kind.run(cache, job, &settings)
 }
 
@@ -176,7 +176,7 @@ mod tests {
                 seed: 1,
                 kind: name.into(),
                 params: serde_json::json!({}),
-                spec: serde_json::json!({}),
+                spec: crate::schema::StoredSpec::with_pipeline(name, serde_json::json!({})),
                 inputs: vec![],
                 baseline: None,
             };
