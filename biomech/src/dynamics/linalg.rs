@@ -3,24 +3,29 @@
 //! its step length, and an in-place dense Cholesky factorisation and solve.
 
 /// `x > 0` (false for NaN).
+#[inline]
 pub(super) fn positive(x: f64) -> bool {
     x > 0.0
 }
 
+#[inline]
 pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+#[inline]
 pub(super) fn inf_norm(a: &[f64]) -> f64 {
     a.iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
+#[inline]
 pub(super) fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
     for (yi, xi) in y.iter_mut().zip(x) {
         *yi += alpha * xi;
     }
 }
 
+#[inline]
 pub(super) fn mat3_vec(m: &[f64], v: &[f64]) -> [f64; 3] {
     [
         m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
@@ -29,6 +34,7 @@ pub(super) fn mat3_vec(m: &[f64], v: &[f64]) -> [f64; 3] {
     ]
 }
 
+#[inline]
 pub(super) fn mat3_mul(a: &[f64], b: &[f64]) -> [f64; 9] {
     let mut c = [0.0; 9];
     for i in 0..3 {
@@ -40,6 +46,7 @@ pub(super) fn mat3_mul(a: &[f64], b: &[f64]) -> [f64; 9] {
 }
 
 /// Cholesky factor `L` (row-major, lower) of a symmetric positive definite 3×3 matrix.
+#[inline]
 pub(super) fn chol3(m: &[f64; 9]) -> Option<[f64; 9]> {
     let l00 = m[0].sqrt();
     if !positive(l00) {
@@ -61,6 +68,7 @@ pub(super) fn chol3(m: &[f64; 9]) -> Option<[f64; 9]> {
 }
 
 /// `L⁻¹ v`.
+#[inline]
 pub(super) fn chol3_forward(l: &[f64], v: &[f64]) -> [f64; 3] {
     let w0 = v[0] / l[0];
     let w1 = (v[1] - l[3] * w0) / l[4];
@@ -69,6 +77,7 @@ pub(super) fn chol3_forward(l: &[f64], v: &[f64]) -> [f64; 3] {
 }
 
 /// `(L Lᵀ)⁻¹ v`.
+#[inline]
 pub(super) fn chol3_solve(l: &[f64], v: &[f64]) -> [f64; 3] {
     let w = chol3_forward(l, v);
     let x2 = w[2] / l[8];
@@ -78,6 +87,7 @@ pub(super) fn chol3_solve(l: &[f64], v: &[f64]) -> [f64; 3] {
 }
 
 /// Jordan product of the second-order cone: `(uᵀv, u₀v₁ + v₀u₁)`.
+#[inline]
 pub(super) fn jordan(u: &[f64], v: &[f64]) -> [f64; 3] {
     [
         u[0] * v[0] + u[1] * v[1] + u[2] * v[2],
@@ -87,6 +97,7 @@ pub(super) fn jordan(u: &[f64], v: &[f64]) -> [f64; 3] {
 }
 
 /// `λ ⋄ v`: the `u` with `λ ∘ u = v` (λ in the interior of the cone).
+#[inline]
 pub(super) fn jordan_div(l: &[f64], v: &[f64]) -> [f64; 3] {
     let det = l[0] * l[0] - l[1] * l[1] - l[2] * l[2];
     let u0 = (l[0] * v[0] - l[1] * v[1] - l[2] * v[2]) / det;
@@ -95,6 +106,7 @@ pub(super) fn jordan_div(l: &[f64], v: &[f64]) -> [f64; 3] {
 
 /// Largest `α ≥ 0` with `u + α d` in the second-order cone (∞ if unbounded): the
 /// smallest positive root of `(u₀ + αd₀)² − ‖u₁ + αd₁‖²`.
+#[inline]
 pub(super) fn soc_step(u: &[f64], d: &[f64]) -> f64 {
     let a = d[0] * d[0] - d[1] * d[1] - d[2] * d[2];
     let b = u[0] * d[0] - u[1] * d[1] - u[2] * d[2];
@@ -127,6 +139,7 @@ pub(super) fn soc_step(u: &[f64], d: &[f64]) -> f64 {
 }
 
 /// In-place Cholesky of the lower triangle of an n×n row-major matrix.
+#[inline]
 pub(super) fn cholesky_in_place(a: &mut [f64], n: usize) -> Option<()> {
     for j in 0..n {
         let mut d = a[j * n + j];
@@ -150,6 +163,7 @@ pub(super) fn cholesky_in_place(a: &mut [f64], n: usize) -> Option<()> {
 }
 
 /// Solve `L Lᵀ x = b` in place with the factor of [`cholesky_in_place`].
+#[inline]
 pub(super) fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     for i in 0..n {
         let mut s = b[i];
