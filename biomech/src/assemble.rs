@@ -206,7 +206,7 @@ impl TrialData {
 /// Ground-plane and foot-marker plane corrections of the gap-filled markers before IK
 /// (thesis §3.2.4), as enabled in `settings`:
 /// - ground: the per-marker-centred SVD plane of the foot markers' contact candidates
-///   ([`trial::estimate_ground`] with `centre_per_marker`; heel and toe markers sit at
+///   ([`trial::ground::estimate_ground`] with `centre_per_marker`; heel and toe markers sit at
 ///   different heights above the sole, so pooling them would tilt the normal) is levelled
 ///   by rotating the whole marker volume about the candidates' centroid. The vertical
 ///   offset is kept: the force plates (and the contact model's ground `z = 0`) stay
@@ -217,7 +217,7 @@ impl TrialData {
 ///
 /// Returns whether the foot-marker plane correction was applied (then the model's heel
 /// and toe registration points go onto the sole,
-/// [`crate::ik::registration::RegistrationOptions::foot_points_on_sole`]).
+/// [`crate::ik::RegistrationOptions::foot_points_on_sole`]).
 pub fn correct_markers(
     prepared: &mut trial::PreparedMarkers,
     set: &MarkerSet,

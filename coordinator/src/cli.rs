@@ -27,8 +27,17 @@ pub fn status_line(s: &StudyInfo) -> String {
         Some(e) if s.state == "active" => format!(", ETA {}", fmt_secs(e)),
         _ => String::new(),
     };
+    let open = s.job_count.saturating_sub(s.finished_jobs());
+    let idle = match s.live_workers_for_kind {
+        Some(0) if s.state == "active" && open > 0 => format!(
+            " — no worker seen in the last {:.0} s runs `{}` studies",
+            crate::queue::WORKER_SEEN_S,
+            s.kind
+        ),
+        _ => String::new(),
+    };
     format!(
-        "{} [{}] {}: {}/{} finished ({}), {:.1} jobs/s{eta}",
+        "{} [{}] {}: {}/{} finished ({}), {:.1} jobs/s{eta}{idle}",
         s.name,
         s.kind,
         s.state,
@@ -282,7 +291,15 @@ fn status_err(s: tonic::Status) -> Error {
 pub async fn submit(spec_path: &Path, url: &str) -> Result<pb::SubmitStudyResponse> {
     let (text, inputs) = spec::read_study_file(spec_path)?;
     // Validate before sending: errors name the local file.
-    spec::prepare(&text, &spec_path.display().to_string(), &inputs)?;
+    let prepared = spec::prepare(&text, &spec_path.display().to_string(), &inputs)?;
+    let kind = prepared.spec.kind()?;
+    if let Some(why) = kind.missing() {
+        eprintln!(
+            "note: workers of this release do not run `{}` studies ({why}); its jobs wait \
+             for a worker that declares the kind",
+            kind.name()
+        );
+    }
     let mut c = client(url).await?;
     let r = c
         .submit_study(pb::SubmitStudyRequest {

@@ -44,12 +44,18 @@ pub enum Error {
 
 impl From<i2s_study::Error> for Error {
     fn from(e: i2s_study::Error) -> Self {
+        use i2s_study::Error as S;
         match e {
-            i2s_study::Error::Io { path, source } => Error::Io {
+            S::Io { path, source } => Error::Io {
                 path: path.display().to_string(),
                 source,
             },
-            other => Error::Spec(other.to_string()),
+            // What a study file or request got wrong.
+            S::Spec(_) | S::Setting { .. } => Error::Spec(e.to_string()),
+            // What this release cannot do.
+            S::Unsupported(_) => Error::Protocol(e.to_string()),
+            // Stored data that does not read back (the database, not the caller).
+            S::Input(_) | S::Job(_) => Error::Transport(e.to_string()),
         }
     }
 }

@@ -169,7 +169,13 @@ pub struct StudyInfo {
     /// Seconds to go at the current rate; None when unknown.
     pub eta_seconds: Option<f64>,
     pub failures: Vec<FailureInfo>,
+    /// Workers seen in the last [`WORKER_SEEN_S`] seconds that run this study's kind
+    /// (declared it, or declared no kinds); `None` where not known (over gRPC).
+    pub live_workers_for_kind: Option<u64>,
 }
+
+/// A worker counts as live for status when it leased or heartbeat this recently, s.
+pub const WORKER_SEEN_S: f64 = 60.0;
 
 impl StudyInfo {
     /// Count of one state.
@@ -676,18 +682,21 @@ impl Writer {
             return Ok(Vec::new());
         }
         let t = now();
-        sqlx::query("UPDATE workers SET last_seen = ? WHERE id = ?")
-            .bind(t)
-            .bind(worker)
-            .execute(&mut self.conn)
-            .await?;
-        // The kinds the worker declared ('' or an unknown worker: any).
-        let kinds: Option<String> = sqlx::query_scalar("SELECT kinds FROM workers WHERE id = ?")
-            .bind(worker)
-            .fetch_optional(&mut self.conn)
-            .await?;
+        // Only a registered worker is leased jobs, and only of the kinds it declared
+        // ('' = any). An unknown id (e.g. after the coordinator moved to another
+        // database) is told to register again rather than handed every kind.
+        let kinds: Option<String> =
+            sqlx::query_scalar("UPDATE workers SET last_seen = ? WHERE id = ? RETURNING kinds")
+                .bind(t)
+                .bind(worker)
+                .fetch_optional(&mut self.conn)
+                .await?;
+        let Some(kinds) = kinds else {
+            return Err(Error::NotFound(format!(
+                "worker `{worker}` is not registered with this coordinator: register again"
+            )));
+        };
         let kinds: Vec<String> = kinds
-            .unwrap_or_default()
             .split(',')
             .filter(|k| !k.is_empty())
             .map(String::from)
@@ -711,7 +720,9 @@ impl Writer {
         // clock by 1/priority; each slot goes to the runnable study with the earliest clock
         // (ties: lowest id). The clocks persist across calls, so priorities hold even when
         // workers lease one job at a time. A study (re)joining starts at the current
-        // minimum, so a long-idle study cannot claim a burst.
+        // minimum, so a long-idle study cannot claim a burst. The minimum is over the
+        // studies this worker may run (its kinds): priorities hold among the studies the
+        // same workers can run.
         let floor = active
             .iter()
             .filter_map(|(sid, _)| self.vtime.get(sid).copied())
@@ -1167,7 +1178,17 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
         } else {
             None
         };
+        let kind: String = r.get(2);
+        let live: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM workers WHERE last_seen > ?
+             AND (kinds = '' OR ',' || kinds || ',' LIKE '%,' || ? || ',%')",
+        )
+        .bind(t - WORKER_SEEN_S)
+        .bind(&kind)
+        .fetch_one(pool)
+        .await?;
         out.push(StudyInfo {
+            live_workers_for_kind: Some(live as u64),
             study_id: sid,
             name: r.get(1),
             kind: r.get(2),

@@ -118,6 +118,7 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
 /// Converts a study's progress back from its proto form.
 pub fn info_from_pb(s: pb::StudyInfo) -> StudyInfo {
     StudyInfo {
+        live_workers_for_kind: None,
         study_id: s.study_id,
         name: s.name,
         kind: s.kind,
@@ -173,6 +174,20 @@ impl Coordinator for Service {
                 r.worker_name,
                 only_here.join(", "),
                 only_there.join(", ")
+            ))
+            .into());
+        }
+        let known = i2s_study::kinds::names();
+        if let Some(bad) = r
+            .kinds
+            .iter()
+            .find(|k| k.is_empty() || k.contains(',') || !known.contains(&k.as_str()))
+        {
+            return Err(Error::BadRequest(format!(
+                "worker `{}` declares study kind {bad:?}, which this coordinator does not know \
+                 (known: {})",
+                r.worker_name,
+                known.join(", ")
             ))
             .into());
         }
@@ -323,6 +338,13 @@ impl Coordinator for Service {
             r.spec_path
         };
         let prepared = spec::prepare(&r.spec_toml, &file, &contents).map_err(Error::from)?;
+        if let Some(why) = prepared.spec.kind().ok().and_then(|k| k.missing()) {
+            tracing::warn!(
+                study = %prepared.spec.name,
+                kind = %prepared.spec.kind,
+                "workers of this release do not run this kind ({why}); its jobs wait for a worker that declares it"
+            );
+        }
         let o = self.queue.submit(prepared).await?;
         Ok(Response::new(pb::SubmitStudyResponse {
             study_id: o.study_id,

@@ -134,6 +134,7 @@ pub struct ExportRow {
 
 impl ExportRow {
     /// A done job with these parameters and metrics (tests of the reports and plots).
+    #[doc(hidden)]
     pub fn done(
         index: u64,
         params: Value,

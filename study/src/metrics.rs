@@ -18,7 +18,7 @@ pub use i2s_biomech::dynamics::validate::{component_label, component_name, COMPO
 /// Suffixes of the per-foot metrics, `[right, left]`.
 pub const FOOT_SUFFIXES: [&str; 2] = ["_right", "_left"];
 
-/// Pearson r of component `c` (mean over feet).
+/// Pearson r of the vertical force (mean over feet).
 pub const R_FZ: &str = "r_fz";
 /// Frames of the run.
 pub const FRAMES_TOTAL: &str = "frames_total";

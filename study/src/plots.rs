@@ -1,13 +1,9 @@
-//! SVG plots of a study's results (plotters, SVG backend — no fonts or system libraries):
-//!
-//! - `validation`: per job, the predicted and measured ground reactions of both feet over
-//!   time, one panel per component (Fx Fy Fz / body weight, Mx My Mz / body weight ·
-//!   height), from the job's curves artifact (thesis figure 4.2 style);
-//! - `foot_posture`: per metric (`r_fz`, `eR_fz`, `r_my`, `cop_dev_ap_mm`,
-//!   `cop_dev_ml_mm`), a heat map over the plantarflexion × eversion offsets (thesis
-//!   figures 4.5–4.6 style).
-//!
-//! Pure apart from writing the files; a study kind without plots writes none.
+//! The SVG plots the kinds draw with (plotters, SVG backend — no fonts or system
+//! libraries): the job artifact read as a table ([`Table`]), a job's predicted and
+//! measured ground reactions of both feet over time, one panel per component
+//! ([`grf_curves`], thesis figure 4.2 style), and a heat map of one metric over two grid
+//! parameters ([`heat_map`], thesis figures 4.5–4.6 style). Which plots a study gets is
+//! its kind's choice (`kinds::Kind::plots`). Pure apart from writing the files.
 
 use std::collections::BTreeMap;
 use std::path::Path;

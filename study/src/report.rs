@@ -1,12 +1,11 @@
-//! Study reports: the tables printed at the end of `run` and by `report`.
-//!
-//!
-//! The helpers the kinds' tables are drawn with (labels, grouping, cells), and the
-//! statistics table of the sample kinds: per metric the thesis' statistics x̄ (mean), x̃ (median), x̌ (min),
-//!   x̂ (max), s (standard deviation) over the done sample jobs, plus a bootstrap 95 %
-//!   confidence interval of the mean (2,000 resamples from a fixed seed, so the report
-//!   is reproducible), and for grid studies Pearson r between |parameter| and each
-//!   metric (thesis tables 4.3, 4.7, 4.8).
+//! Study reports — the tables printed at the end of `run` and by `report` — are their
+//! kind's (`kinds::Kind::report`). This module holds what the kinds draw them with:
+//! job labels, grouping by parameters, cells, and the statistics table of the sample
+//! kinds: per metric the thesis' statistics x̄ (mean), x̃ (median), x̌ (min), x̂ (max),
+//! s (standard deviation) over the done sample jobs, a bootstrap 95 % confidence
+//! interval of the mean (2,000 resamples from a fixed seed, so the report is
+//! reproducible), and for grid studies Pearson r between |parameter| and each metric
+//! (thesis tables 4.3, 4.7, 4.8).
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -313,16 +313,18 @@ pub fn job_seed(study_seed: u64, index: u64) -> u64 {
     splitmix64(study_seed ^ splitmix64(index.wrapping_add(1)))
 }
 
-/// A job of index `index` with its seed from the study's.
+/// A job of index `index` with its seed from the study's; `baseline` marks the study's
+/// baseline job (by position, never by a parameter's value).
 pub(crate) fn job_def(
     spec: &StudySpec,
     index: u64,
     params: Value,
     depends_on: Option<u64>,
+    baseline: bool,
 ) -> JobDef {
     JobDef {
         index,
-        baseline: is_baseline(&params),
+        baseline,
         params,
         seed: job_seed(spec.seed, index),
         depends_on,
@@ -369,7 +371,7 @@ pub(crate) fn grid_size(spec: &StudySpec) -> u64 {
 
 /// A baseline job (index 0), then one job per grid point depending on it.
 pub(crate) fn baseline_then_grid(spec: &StudySpec) -> Vec<JobDef> {
-    let mut jobs = vec![job_def(spec, 0, json!({ "baseline": true }), None)];
+    let mut jobs = vec![job_def(spec, 0, json!({ "baseline": true }), None, true)];
     for p in grid_points(spec) {
         let index = jobs.len() as u64;
         jobs.push(job_def(
@@ -377,6 +379,7 @@ pub(crate) fn baseline_then_grid(spec: &StudySpec) -> Vec<JobDef> {
             index,
             Value::Object(p.into_iter().collect()),
             Some(0),
+            false,
         ));
     }
     jobs

@@ -354,11 +354,6 @@ pub fn job_settings(
     Ok(s)
 }
 
-/// Whether `name` is a `[pipeline]` setting.
-pub fn is_setting(name: &str) -> bool {
-    setting_names().iter().any(|n| n == name)
-}
-
 /// The `[pipeline]` settings' names, sorted.
 pub fn setting_names() -> Vec<String> {
     let v = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
@@ -408,6 +403,18 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("filter_cutoff_hz"));
+    }
+
+    /// The stage settings' own defaults are the study's: a stage used directly (tests,
+    /// benchmarks) runs as a default study does.
+    #[test]
+    fn default_settings_map_onto_the_stage_defaults() {
+        let s = PipelineSettings::default();
+        assert_eq!(s.dynamics_settings(), DynamicsSettings::default());
+        assert_eq!(
+            format!("{:?}", s.assemble_settings()),
+            format!("{:?}", AssembleSettings::default())
+        );
     }
 
     #[test]

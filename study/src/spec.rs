@@ -63,6 +63,18 @@ pub fn parse_spec(text: &str, file: &str) -> Result<StudySpec> {
         }
         Error::Spec(format!("{file}: {msg}"))
     })?;
+    if kinds::lookup(&spec.kind).is_none() {
+        // Name the line as the parser does for its own errors.
+        let line = text
+            .lines()
+            .position(|l| l.trim_start().starts_with("kind") && l.contains('='))
+            .map(|i| format!("line {}: ", i + 1))
+            .unwrap_or_default();
+        return Err(Error::Spec(format!(
+            "{file}: {line}{}",
+            unknown_kind(&spec.kind)
+        )));
+    }
     validate(&spec, file)?;
     Ok(spec)
 }
@@ -114,7 +126,9 @@ pub fn validate(spec: &StudySpec, file: &str) -> Result<()> {
     spec.pipeline
         .validate()
         .map_err(|e| Error::Spec(format!("{file}: {e}")))?;
-    let kind = spec.kind()?;
+    let kind = spec
+        .kind()
+        .map_err(|_| Error::Spec(format!("{file}: {}", unknown_kind(&spec.kind))))?;
     if kind.has_baseline() && spec.trials.len() != 1 {
         return Err(spec_err(
             file,
@@ -129,16 +143,17 @@ pub fn validate(spec: &StudySpec, file: &str) -> Result<()> {
     kind.validate(spec, file)
 }
 
+fn unknown_kind(kind: &str) -> String {
+    format!(
+        "field `kind` = {kind:?}: unknown study kind (known: {})",
+        kinds::names().join(", ")
+    )
+}
+
 impl StudySpec {
     /// The spec's kind from the registry; an error names the field and the known kinds.
     pub fn kind(&self) -> Result<&'static dyn Kind> {
-        kinds::lookup(&self.kind).ok_or_else(|| {
-            Error::Spec(format!(
-                "field `kind` = {:?}: unknown study kind (known: {})",
-                self.kind,
-                kinds::names().join(", ")
-            ))
-        })
+        kinds::lookup(&self.kind).ok_or_else(|| Error::Spec(unknown_kind(&self.kind)))
     }
 }
 
@@ -300,6 +315,23 @@ step = 2
         assert_eq!(set.len(), jobs.len());
     }
 
+    /// The baseline is job 0 by position: a parameter named `baseline` marks nothing.
+    #[test]
+    fn baseline_is_by_position_not_by_parameter() {
+        let t = format!("{BASE}[[grid.axis]]\nname = \"baseline\"\nvalues = [true, false]\n");
+        let jobs = enumerate(&parse_spec(&t, "s.toml").unwrap());
+        assert!(jobs[0].baseline);
+        assert!(jobs[1..]
+            .iter()
+            .all(|j| !j.baseline && j.depends_on == Some(0)));
+        assert!(
+            jobs.iter()
+                .filter(|j| j.params["baseline"] == json!(true))
+                .count()
+                > 1
+        );
+    }
+
     #[test]
     fn fractional_steps_reach_the_end() {
         let t = r#"name = "f"
@@ -425,7 +457,10 @@ values = ["anterior", "lateral"]
         let e = err("name = \"x\"\nseed = = 1\n");
         assert!(e.contains("bad.toml") && e.contains("line 2"), "{e}");
         let e = err(&BASE.replace("kind = \"systematic\"", "kind = \"sideways\""));
-        assert!(e.contains("sideways"), "{e}");
+        assert!(
+            e.contains("bad.toml: line 4:") && e.contains("sideways") && e.contains("monte_carlo"),
+            "{e}"
+        );
         let e = err(&format!("{BASE}\n[pipeline]\nrecruitment_exponent = 5\n"));
         assert!(
             e.contains("pipeline.recruitment_exponent") && e.contains('5'),

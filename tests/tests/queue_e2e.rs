@@ -255,6 +255,15 @@ async fn fencing_tokens_idempotence_and_resubmission() {
     .unwrap();
     assert!(q.submit(changed).await.is_err());
 
+    // A worker id the queue never registered is told to register, not handed jobs.
+    let e = q.lease("ghost", 1).await.unwrap_err().to_string();
+    assert!(e.contains("ghost") && e.contains("register"), "{e}");
+    assert!(q
+        .export("f", false)
+        .await
+        .unwrap()
+        .iter()
+        .all(|r| r.attempts == 0));
     q.register_worker("w", "w", 1, vec![]).await.unwrap();
     let jobs = q.lease("w", 1).await.unwrap();
     let k = jobs[0].key;
@@ -419,6 +428,15 @@ async fn validation_only_worker_never_gets_foot_posture_jobs() {
 
     let s = c.server.queue.status(Some("fp")).await.unwrap().remove(0);
     assert_eq!(s.state, "active", "{s:?}");
+    // Status says why it waits: no live worker runs the kind.
+    assert_eq!(s.live_workers_for_kind, Some(0), "{s:?}");
+    let line = i2s_coordinator::cli::status_line(&s);
+    assert!(
+        line.contains("no worker") && line.contains("`foot_posture`"),
+        "{line}"
+    );
+    let v = c.server.queue.status(Some("val")).await.unwrap().remove(0);
+    assert_eq!(v.live_workers_for_kind, Some(1), "{v:?}");
     assert_eq!(
         s.count(JobState::Pending) + s.count(JobState::Waiting),
         5,

@@ -1,6 +1,6 @@
-//! The executor trait: how a worker runs one job. The study kinds implement it
-//! ([`PipelineExecutor`]); tests implement their own. Executors are called on a blocking thread, never on the
-//! async runtime, and must be deterministic: the result depends only on the job
+//! The executor trait: how a worker runs one job. [`PipelineExecutor`] runs the study
+//! kinds; tests implement their own. Executors are called on a blocking thread, never on
+//! the async runtime, and must be deterministic: the result depends only on the job
 //! (study spec, index, parameters, seed) and its inputs.
 
 pub use i2s_study::job::{JobInput, JobOutput, LocalInput};

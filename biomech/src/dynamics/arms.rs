@@ -17,7 +17,7 @@
 //!   trial; CoM and inertia from the table;
 //! - the CoM positions `c` and the long-axis unit vectors `e_y` are low-passed with the
 //!   pipeline's zero-phase Butterworth filter (`filter_cutoff_hz`) and differentiated by
-//!   the same not-a-knot splines as `q` ([`super::spline`]);
+//!   the same not-a-knot splines as `q` ([`crate::numeric::spline`]);
 //! - the segment needs the force `F = m (c̈ − g)` and, about its CoM, the moment
 //!   `M = Θ α + ω × Θ ω` with `ω = e_y × ė_y`, `α = e_y × ë_y` (the angular velocity normal
 //!   to the long axis; the spin about the long axis, whose moment of inertia is an order of

@@ -2,7 +2,7 @@
 //! §3.1.2, §3.2.3; Fluit 2014, Skals 2016). Pure functions, no I/O.
 //!
 //! # Pipeline per frame
-//! 1. **Kinematics** ([`spline`]): every generalized coordinate of the sampled (already
+//! 1. **Kinematics** ([`crate::numeric::spline`]): every generalized coordinate of the sampled (already
 //!    filtered) `q(t)` is interpolated by a not-a-knot cubic spline; `q̇`, `q̈` are its
 //!    analytic derivatives (no finite differences of samples).
 //! 2. **Equations of motion** ([`inverse`]): `M(q) q̈ + h(q, q̇) = τ` (eq. 2.40) assembled

@@ -7,7 +7,7 @@
 //! default) for foot markers, 1 otherwise. Missing (NaN) markers drop out of that frame.
 //!
 //! Solver: projected Levenberg–Marquardt. With the residual `e = r^exp − r(q)`, the
-//! analytic Jacobian `J = ∂r/∂q` ([`Model::point_jacobian`]) and `W = diag(w)`, each step
+//! analytic Jacobian `J = ∂r/∂q` ([`crate::model::Model::point_jacobian`]) and `W = diag(w)`, each step
 //! solves `(JᵀWJ + λ diag(JᵀWJ) + λ ε I) δ = JᵀW e` over the free coordinates — those not
 //! locked and not sitting on a bound with the gradient pushing outward — then projects
 //! `q + δ` onto the box; a step is kept if the cost drops (λ ÷ 3), else λ × 4.

@@ -25,7 +25,7 @@ pub struct Reference {
     pub landmarks: Landmarks,
     /// The trial's markers outside the marker set (head, arms) in the frame of the IK
     /// (same ground correction), not gap-filled; filled by
-    /// [`crate::check::load_reference`], empty otherwise.
+    /// [`crate::assemble::load_reference`], empty otherwise.
     pub upper_markers: Vec<crate::trial::MarkerTrack>,
 }
 

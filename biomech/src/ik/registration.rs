@@ -1,9 +1,9 @@
 //! Marker registration: where each trial marker sits on its segment (MyoLeg has no
 //! Plug-in-Gait markers).
 //!
-//! Over the calibration frames ([`RegistrationOptions`], default: all frames):
+//! Over the calibration frames ([`super::RegistrationOptions`], default: all frames):
 //! 1. Place the scaled model by a *landmark IK* (the same solver as eq. 2.23) whose targets
-//!    are the marker-derived joint centres and bony landmarks ([`super::scaling`]):
+//!    are the marker-derived joint centres and bony landmarks ([`crate::model::scaling`]):
 //!    femur origin ↔ HJC, knee point (tibia offset in the femur) ↔ KJC, talus offset in the
 //!    tibia ↔ AJC (weight [`JOINT_CENTRE_WEIGHT`]); KJC + d_knee·lateral ↔ KNE,
 //!    AJC + d_ankle·lateral ↔ ANK, MyoLeg sites RASI/LASI ↔ ASIS markers, mid(RPSI, LPSI)

@@ -60,7 +60,7 @@ pub struct IkSettings {
     /// on PiG's thorax axis through CLAV ([`crate::model::bsip::plug_in_gait_inertias`]),
     /// so that the whole-body CoM is comparable with Vicon's `CentreOfMass`. Applied only
     /// with `hat_from_markers` and C7, CLAV, T10, STRN registered on the torso; else Dumas
-    /// (see [`ScaleReport::mass_convention`]).
+    /// (see [`crate::model::scaling::ScaleReport::mass_convention`]).
     pub mass_convention: crate::model::bsip::MassConvention,
 }
 

@@ -24,7 +24,7 @@
 //!   high and 2 cm too posterior.
 //! - HAT = head-neck + thorax(+abdomen) + both arms, forearms, hands ([`hat_inertia`]).
 //!   With upper-body markers (full-body set) each part is placed by the markers at the
-//!   calibration frames ([`UpperBody`], built in [`super::registration::upper_body`]);
+//!   calibration frames ([`UpperBody`], built in [`crate::ik::registration::upper_body`]);
 //!   otherwise a neutral posture (arms hanging): C7/T1 at `L_thorax` above the lumbar
 //!   joint, gleno-humeral centres at C7/T1 + (0, −0.06, ±0.175)·(S/S_ref) m. Upper-body
 //!   lengths not given by markers are the table's mean lengths scaled by stature S / S_ref

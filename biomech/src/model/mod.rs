@@ -41,7 +41,7 @@
 //! Dumas, Chèze & Verriest 2007 (`data/bsip/dumas2007.md`), see [`bsip`].
 //!
 //! Submodules: [`xml`] (parsing), [`bsip`] (segment inertial parameters), [`scaling`]
-//! (joint centres from markers and segment scaling), [`registration`] (marker local
+//! (joint centres from markers and segment scaling), [`crate::ik::registration`] (marker local
 //! positions).
 
 pub mod bsip;
@@ -207,7 +207,7 @@ pub struct Model {
     pub inertia: Vec<BodyInertia>,
     /// Extra thickness below the MyoLeg sole per foot (`[right, left]`, m, along the
     /// calcn −y axis): the shoe sole, measured from the reference kinematics in flat
-    /// stance ([`crate::check::load_reference`]); the contact points sit that much lower.
+    /// stance ([`crate::assemble::load_reference`]); the contact points sit that much lower.
     pub sole_offset_m: [f64; 2],
     /// Joints affecting each body: all joints of the body and its ancestors.
     chain: Vec<Vec<usize>>,

@@ -120,17 +120,24 @@ pub fn plots(kind: &str, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>>
 /// Runs one job of any kind: its settings from the spec and parameters, then the kind.
 pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
     let kind = require(&job.kind)?;
-    if let Some(why) = kind.missing() {
-        return Err(Error::Unsupported(format!(
-            "study kind `{}` {why}",
-            kind.name()
-        )));
+    if kind.missing().is_some() {
+        return Err(not_built(kind));
     }
     let settings = crate::settings::job_settings(&job.spec.pipeline, &job.params)?;
     kind.run(cache, job, &settings)
 }
 
 pub use crate::sample::is_baseline;
+
+/// The error of a job of a kind this build does not run: `Unsupported` (another build
+/// may), with the kind's reason.
+pub(crate) fn not_built(kind: &dyn Kind) -> Error {
+    Error::Unsupported(format!(
+        "study kind `{}` {}",
+        kind.name(),
+        kind.missing().unwrap_or("is not built")
+    ))
+}
 
 /// The message of the kinds that need the IMU simulation and tracking stages.
 pub(crate) const NEEDS_TRACKING: &str =

@@ -18,7 +18,7 @@ use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{Distribution, JobDef, StudySpec};
 use crate::settings::PipelineSettings;
-use crate::{report, Error, Result};
+use crate::{report, Result};
 
 /// The `monte_carlo` kind.
 pub struct MonteCarlo;
@@ -52,7 +52,13 @@ impl Kind for MonteCarlo {
     }
 
     fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
-        let mut jobs = vec![spec::job_def(spec, 0, json!({ "baseline": true }), None)];
+        let mut jobs = vec![spec::job_def(
+            spec,
+            0,
+            json!({ "baseline": true }),
+            None,
+            true,
+        )];
         let Some(mc) = spec.monte_carlo.as_ref() else {
             return jobs;
         };
@@ -82,7 +88,7 @@ impl Kind for MonteCarlo {
                 };
                 m.insert(name.clone(), v);
             }
-            jobs.push(spec::job_def(spec, index, Value::Object(m), Some(0)));
+            jobs.push(spec::job_def(spec, index, Value::Object(m), Some(0), false));
         }
         jobs
     }
@@ -92,11 +98,7 @@ impl Kind for MonteCarlo {
     }
 
     fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
-        Err(Error::Unsupported(format!(
-            "study kind `{}` {}",
-            self.name(),
-            super::NEEDS_TRACKING
-        )))
+        Err(super::not_built(self))
     }
 
     fn report(&self, rows: &[ExportRow]) -> String {

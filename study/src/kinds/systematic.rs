@@ -12,7 +12,7 @@ use crate::job::{ExportRow, JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{JobDef, StudySpec};
 use crate::settings::PipelineSettings;
-use crate::{report, Error, Result};
+use crate::{report, Result};
 
 /// The `systematic` kind.
 pub struct Systematic;
@@ -53,11 +53,7 @@ impl Kind for Systematic {
     }
 
     fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
-        Err(Error::Unsupported(format!(
-            "study kind `{}` {}",
-            self.name(),
-            super::NEEDS_TRACKING
-        )))
+        Err(super::not_built(self))
     }
 
     fn report(&self, rows: &[ExportRow]) -> String {

@@ -77,6 +77,7 @@ impl Kind for Validation {
                     index,
                     Value::Object(m.into_iter().collect()),
                     None,
+                    false,
                 ));
             }
         }
