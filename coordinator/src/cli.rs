@@ -10,8 +10,8 @@ use i2s_proto::coordinator_client::CoordinatorClient;
 use i2s_worker::client::WorkerConfig;
 use i2s_worker::executor::Executor;
 
-use crate::queue::JobState;
 use crate::queue::{self, QueueConfig, StudyInfo};
+use crate::queue::{JobState, StudyState};
 use crate::server;
 use crate::spec;
 use crate::{Error, Result};
@@ -24,12 +24,12 @@ pub fn status_line(s: &StudyInfo) -> String {
         .map(|k| format!("{k} {}", s.count(k)))
         .collect();
     let eta = match s.eta_seconds {
-        Some(e) if s.state == "active" => format!(", ETA {}", fmt_secs(e)),
+        Some(e) if s.state == StudyState::Active => format!(", ETA {}", fmt_secs(e)),
         _ => String::new(),
     };
     let open = s.job_count.saturating_sub(s.finished_jobs());
     let idle = match s.live_workers_for_kind {
-        Some(0) if s.state == "active" && open > 0 => format!(
+        Some(0) if s.state == StudyState::Active && open > 0 => format!(
             " — no worker seen in the last {:.0} s runs `{}` studies",
             crate::queue::WORKER_SEEN_S,
             s.kind
@@ -106,7 +106,9 @@ impl Progress {
                 ));
             }
             None => {
-                if self.last_plain.elapsed() >= Duration::from_secs(2) || s.state != "active" {
+                if self.last_plain.elapsed() >= Duration::from_secs(2)
+                    || s.state != StudyState::Active
+                {
                     eprintln!("{}", status_line(s));
                     self.last_plain = Instant::now();
                 }
@@ -204,7 +206,7 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             .next()
             .ok_or_else(|| Error::NotFound(name.clone()))?;
         progress.update(&s);
-        if s.state != "active" {
+        if s.state != StudyState::Active {
             break s;
         }
         tokio::select! {
@@ -341,11 +343,11 @@ pub async fn status(src: &Source, study: Option<&str>) -> Result<Vec<StudyInfo>>
                 })
                 .await
                 .map_err(status_err)?;
-            Ok(r.into_inner()
+            r.into_inner()
                 .studies
                 .into_iter()
                 .map(server::info_from_pb)
-                .collect())
+                .collect()
         }
     }
 }
@@ -371,7 +373,7 @@ pub async fn watch(src: &Source, study: &str) -> Result<StudyInfo> {
             let mut last = first;
             while let Some(msg) = stream.message().await.map_err(status_err)? {
                 if let Some(s) = msg.studies.into_iter().next() {
-                    last = server::info_from_pb(s);
+                    last = server::info_from_pb(s)?;
                     p.update(&last);
                 }
             }
@@ -385,7 +387,7 @@ pub async fn watch(src: &Source, study: &str) -> Result<StudyInfo> {
                 .next()
                 .ok_or_else(|| Error::NotFound(study.into()))?;
             p.update(&s);
-            if s.state != "active" {
+            if s.state != StudyState::Active {
                 p.finish();
                 return Ok(s);
             }

@@ -25,7 +25,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Connection, Row, SqliteConnection, SqlitePool};
 use tokio::sync::{mpsc, oneshot};
 
-pub use i2s_study::job::{ExportRow, JobState};
+pub use i2s_study::job::{ExportRow, JobState, StudyState};
 
 use crate::spec::{enumerate, PreparedStudy};
 use crate::{Error, Result};
@@ -161,7 +161,7 @@ pub struct StudyInfo {
     pub study_id: i64,
     pub name: String,
     pub kind: String,
-    pub state: String,
+    pub state: StudyState,
     pub priority: u32,
     pub job_count: u64,
     pub counts: BTreeMap<String, u64>,
@@ -1192,7 +1192,7 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
             study_id: sid,
             name: r.get(1),
             kind: r.get(2),
-            state: r.get(3),
+            state: StudyState::parse(&r.get::<String, _>(3))?,
             priority: r.get::<i64, _>(4) as u32,
             job_count,
             counts,

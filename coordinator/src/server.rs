@@ -12,7 +12,9 @@ use tokio::net::TcpListener;
 use tonic::transport::server::TcpIncoming;
 use tonic::{Request, Response, Status};
 
-use crate::queue::{self, CompletionOutcome, FailMode, LeaseKey, Queue, StoredResult, StudyInfo};
+use crate::queue::{
+    self, CompletionOutcome, FailMode, LeaseKey, Queue, StoredResult, StudyInfo, StudyState,
+};
 use crate::spec;
 use crate::{Error, Result};
 
@@ -90,7 +92,7 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
         study_id: s.study_id,
         name: s.name.clone(),
         kind: s.kind.clone(),
-        state: s.state.clone(),
+        state: s.state.to_string(),
         job_count: s.job_count,
         counts: s
             .counts
@@ -115,14 +117,14 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
     }
 }
 
-/// Converts a study's progress back from its proto form.
-pub fn info_from_pb(s: pb::StudyInfo) -> StudyInfo {
-    StudyInfo {
+/// Converts a study's progress back from its proto form; an unknown state is an error.
+pub fn info_from_pb(s: pb::StudyInfo) -> Result<StudyInfo> {
+    Ok(StudyInfo {
         live_workers_for_kind: None,
         study_id: s.study_id,
         name: s.name,
         kind: s.kind,
-        state: s.state,
+        state: StudyState::parse(&s.state)?,
         priority: s.priority,
         job_count: s.job_count,
         counts: s.counts.into_iter().map(|c| (c.state, c.count)).collect(),
@@ -137,7 +139,7 @@ pub fn info_from_pb(s: pb::StudyInfo) -> StudyInfo {
                 attempts: f.attempts,
             })
             .collect(),
-    }
+    })
 }
 
 type ChunkStream = Pin<Box<dyn Stream<Item = std::result::Result<pb::InputChunk, Status>> + Send>>;
@@ -390,7 +392,7 @@ impl Coordinator for Service {
                         return;
                     }
                 };
-                let finished = s.iter().all(|i| i.state != "active");
+                let finished = s.iter().all(|i| i.state != StudyState::Active);
                 let msg = pb::StudyStatus {
                     studies: s.iter().map(info_to_pb).collect(),
                 };

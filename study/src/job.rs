@@ -113,6 +113,50 @@ impl std::fmt::Display for JobState {
     }
 }
 
+/// State of a study in the queue.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StudyState {
+    /// Has unfinished jobs.
+    Active,
+    /// Every job done or failed.
+    Finished,
+    /// Cancelled by a user; done jobs are kept.
+    Cancelled,
+}
+
+impl StudyState {
+    /// Every state.
+    pub const ALL: [StudyState; 3] = [
+        StudyState::Active,
+        StudyState::Finished,
+        StudyState::Cancelled,
+    ];
+
+    /// The name stored in the database and shown to users.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            StudyState::Active => "active",
+            StudyState::Finished => "finished",
+            StudyState::Cancelled => "cancelled",
+        }
+    }
+
+    /// The state of a stored name; an error names the value.
+    pub fn parse(s: &str) -> crate::Result<StudyState> {
+        StudyState::ALL
+            .into_iter()
+            .find(|j| j.as_str() == s)
+            .ok_or_else(|| crate::Error::Input(format!("unknown study state {s:?}")))
+    }
+}
+
+impl std::fmt::Display for StudyState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// One row of an export: a job with its parameters, state, bookkeeping and metrics.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ExportRow {

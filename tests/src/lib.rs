@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-pub use i2s_coordinator::queue::{ExportRow, JobState, QueueConfig};
+pub use i2s_coordinator::queue::{ExportRow, JobState, QueueConfig, StudyState};
 use i2s_coordinator::server::{self, ServerHandle};
 use i2s_coordinator::spec;
 use i2s_worker::client::{WorkerConfig, WorkerStats};
@@ -213,7 +213,7 @@ pub async fn wait_finished(
     let t0 = std::time::Instant::now();
     loop {
         let s = q.status(Some(name)).await.unwrap().remove(0);
-        if s.state != "active" {
+        if s.state != StudyState::Active {
             return s;
         }
         assert!(

@@ -198,7 +198,7 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
     let t0 = Instant::now();
     loop {
         let s = queue::status(&pool, Some("kc")).await.unwrap().remove(0);
-        if s.state != "active" {
+        if s.state != StudyState::Active {
             break;
         }
         assert!(

@@ -210,7 +210,7 @@ async fn two_studies_progress_together() {
         let sa = c.server.queue.status(Some("a")).await.unwrap().remove(0);
         let sb = c.server.queue.status(Some("b")).await.unwrap().remove(0);
         let (da, db) = (sa.count(JobState::Done), sb.count(JobState::Done));
-        if da + db >= 120 && sa.state == "active" && sb.state == "active" {
+        if da + db >= 120 && sa.state == StudyState::Active && sb.state == StudyState::Active {
             assert!(da >= 15 && db >= 15, "both progress: a {da}, b {db}");
             assert!(db > da, "priority 3 study gets more: a {da}, b {db}");
             sampled = true;
@@ -309,11 +309,11 @@ async fn fencing_tokens_idempotence_and_resubmission() {
     let s = q.status(Some("f")).await.unwrap().remove(0);
     assert_eq!(
         (
-            s.state.as_str(),
+            s.state,
             s.count(JobState::Done),
             s.count(JobState::Cancelled)
         ),
-        ("cancelled", 1, 2)
+        (StudyState::Cancelled, 1, 2)
     );
     c.shutdown().await;
 }
@@ -351,7 +351,7 @@ async fn watch_study_streams_until_finished() {
     .await
     .expect("watch ended")
     .unwrap();
-    assert_eq!(last.state, "finished");
+    assert_eq!(last.state, StudyState::Finished);
     assert_eq!(last.count(JobState::Done), 200);
     // Status through gRPC and through the database agree.
     let via_grpc = i2s_coordinator::cli::status(&src, Some("watched"))
@@ -427,7 +427,7 @@ async fn validation_only_worker_never_gets_foot_posture_jobs() {
     tokio::time::sleep(Duration::from_millis(300)).await;
 
     let s = c.server.queue.status(Some("fp")).await.unwrap().remove(0);
-    assert_eq!(s.state, "active", "{s:?}");
+    assert_eq!(s.state, StudyState::Active, "{s:?}");
     // Status says why it waits: no live worker runs the kind.
     assert_eq!(s.live_workers_for_kind, Some(0), "{s:?}");
     let line = i2s_coordinator::cli::status_line(&s);
