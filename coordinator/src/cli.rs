@@ -201,10 +201,13 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
     let mut progress = Progress::new(sub.job_count);
     let info = loop {
         let s = srv.queue.status(Some(&name)).await?;
-        let s = s
+        let mut s = s
             .into_iter()
             .next()
             .ok_or_else(|| Error::NotFound(name.clone()))?;
+        // The local workers run this kind (checked above); they may not have registered
+        // yet at the first lines.
+        s.live_workers_for_kind = None;
         progress.update(&s);
         if s.state != StudyState::Active {
             break s;
