@@ -374,7 +374,7 @@ fn stance_sole_height(reference: &Reference, k: usize, frames: &[usize]) -> Opti
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::testdata::{bundled, bundled_marker_set, bundled_trial_bytes, bundled_trial_path};
+    use crate::testdata::{bundled, bundled_marker_set, bytes, PATH};
 
     /// The other-foot rule on its own: hide plate 2 (the left foot's plate) from the
     /// assignment, so that in the double stance after left foot strike (frames 94–106)
@@ -420,11 +420,10 @@ mod tests {
     /// same segment masses and inertias as a reference built for that mass, same IK.
     #[test]
     fn rescaled_reference_equals_one_built_for_that_mass() {
-        let (bytes, path) = (bundled_trial_bytes(), bundled_trial_path());
         let s = AssembleSettings::default();
         let set = bundled_marker_set();
-        let (_, mut a) = load_reference(&bytes, &path, &set, &s, None, None).unwrap();
-        let (_, b) = load_reference(&bytes, &path, &set, &s, Some(60.0), None).unwrap();
+        let (_, mut a) = load_reference(bytes(), PATH, &set, &s, None, None).unwrap();
+        let (_, b) = load_reference(bytes(), PATH, &set, &s, Some(60.0), None).unwrap();
         a.rescale_body_mass(60.0);
         assert!(
             (a.model.total_mass() - 60.0).abs() < 1e-9,

@@ -18,9 +18,9 @@ use serde::Serialize;
 
 use crate::dynamics::inverse::{equations_of_motion, rotational_jacobian};
 use crate::dynamics::validate::MeasuredFoot;
-use crate::ik::pearson;
 use crate::model::Model;
 use crate::numeric::spline::TrajectorySpline;
+use crate::numeric::stats::pearson;
 use crate::trial::Trial;
 use crate::Result;
 

@@ -9,19 +9,6 @@ use crate::trial::{MarkerSet, Trial, TrialOptions};
 /// The marker set of the bundled walk.
 pub const BUNDLED_MARKER_SET: &str = "plug_in_gait_full_body";
 
-/// Path of the bundled walk (`data/gait/overground_pig_fullbody.c3d`).
-pub fn bundled_trial_path() -> String {
-    format!(
-        "{}/../data/gait/overground_pig_fullbody.c3d",
-        env!("CARGO_MANIFEST_DIR")
-    )
-}
-
-/// The bundled walk's bytes.
-pub fn bundled_trial_bytes() -> Vec<u8> {
-    bytes().to_vec()
-}
-
 /// The bundled walk's marker set.
 pub fn bundled_marker_set() -> MarkerSet {
     MarkerSet::builtin(BUNDLED_MARKER_SET).expect("built-in marker set")
@@ -29,15 +16,8 @@ pub fn bundled_marker_set() -> MarkerSet {
 
 /// The bundled walk assembled with `settings`.
 pub fn assemble(settings: &AssembleSettings) -> TrialData {
-    TrialData::build(
-        &bundled_trial_bytes(),
-        &bundled_trial_path(),
-        &bundled_marker_set(),
-        settings,
-        None,
-        None,
-    )
-    .expect("bundled trial assembles")
+    TrialData::build(bytes(), PATH, &bundled_marker_set(), settings, None, None)
+        .expect("bundled trial assembles")
 }
 
 /// The bundled walk assembled with the default settings, built once.
@@ -46,7 +26,7 @@ pub fn bundled() -> &'static TrialData {
     C.get_or_init(|| assemble(&AssembleSettings::default()))
 }
 
-/// Path of the bundled walk, as a constant.
+/// Path of the bundled walk (`data/gait/overground_pig_fullbody.c3d`).
 pub const PATH: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../data/gait/overground_pig_fullbody.c3d"

@@ -44,18 +44,19 @@ pub enum Error {
 
 impl From<i2s_study::Error> for Error {
     fn from(e: i2s_study::Error) -> Self {
+        use i2s_study::biomech::Error as B;
         use i2s_study::Error as S;
         match e {
-            S::Io { path, source } => Error::Io {
+            S::Stage(B::Io { path, source }) => Error::Io {
                 path: path.display().to_string(),
                 source,
             },
             // What a study file or request got wrong.
-            S::Spec(_) | S::Setting { .. } => Error::Spec(e.to_string()),
+            S::Spec(_) | S::Stage(B::Setting { .. }) => Error::Spec(e.to_string()),
             // What this release cannot do.
             S::Unsupported(_) => Error::Protocol(e.to_string()),
             // Stored data that does not read back (the database, not the caller).
-            S::Input(_) | S::Job(_) => Error::Transport(e.to_string()),
+            S::Stage(B::Input(_)) | S::Job(_) => Error::Transport(e.to_string()),
         }
     }
 }

@@ -180,11 +180,7 @@ impl Coordinator for Service {
             .into());
         }
         let known = i2s_study::kinds::names();
-        if let Some(bad) = r
-            .kinds
-            .iter()
-            .find(|k| k.is_empty() || k.contains(',') || !known.contains(&k.as_str()))
-        {
+        if let Some(bad) = r.kinds.iter().find(|k| !known.contains(&k.as_str())) {
             return Err(Error::BadRequest(format!(
                 "worker `{}` declares study kind {bad:?}, which this coordinator does not know \
                  (known: {})",

@@ -87,14 +87,13 @@ pub fn check_trial(
     };
     let trial_report = trial::report(&trial, &set, &opts)?;
     let ik_report = ik::ik_report_for_trial(&trial, &reference)
-        .map_err(|e| Error::Input(format!("{source}: {e}")))?;
+        .map_err(|e| Error::input(format!("{source}: {e}")))?;
     // The CoM once more with Plug-in-Gait's mass convention, comparable with Vicon's.
     let com_plug_in_gait = if ik::vicon_com(&trial).is_some() {
         let pig = PipelineSettings {
             mass_convention: model::bsip::MassConvention::PlugInGait,
             ..settings.clone()
         };
-        pig.validate()?;
         let (_, r) = load_reference(
             bytes,
             source,
@@ -104,7 +103,7 @@ pub fn check_trial(
             height_m,
         )?;
         let rep = ik::ik_report_for_trial(&trial, &r)
-            .map_err(|e| Error::Input(format!("{source}: {e}")))?;
+            .map_err(|e| Error::input(format!("{source}: {e}")))?;
         Some(ComComparison {
             convention: r.scale.mass_convention,
             rmse_m: rep.com_rmse_m,

@@ -103,7 +103,7 @@ impl ContextCache {
             .unwrap_or(0.0) as usize;
         let trials: Vec<_> = job.inputs.iter().filter(|i| i.role == "trial").collect();
         let input = trials.get(trial_index).ok_or_else(|| {
-            Error::Input(format!(
+            Error::input(format!(
                 "job {}: no trial input number {trial_index}",
                 job.index
             ))
@@ -121,10 +121,8 @@ impl ContextCache {
         // not cached), while what the trial's content gives — a context or a refusal of
         // bad input — is the same every time and cached either way.
         if cell.get().is_none() {
-            let bytes = std::fs::read(&input.path).map_err(|source| Error::Io {
-                path: input.path.clone(),
-                source,
-            })?;
+            let bytes = std::fs::read(&input.path)
+                .map_err(|source| Error::io(input.path.clone(), source))?;
             cell.get_or_init(|| {
                 TrialContext::build(&bytes, &input.name, settings, mass, height)
                     .map(Arc::new)
@@ -134,6 +132,6 @@ impl ContextCache {
         cell.get()
             .expect("initialised above")
             .clone()
-            .map_err(Error::Input)
+            .map_err(Error::input)
     }
 }

@@ -1,5 +1,5 @@
-//! The study crate's error type: a malformed spec, a bad setting, bad input (trial,
-//! marker set), a cached failure, or a job this build cannot run.
+//! The study crate's error type: a malformed spec, a cached failure, a job this build
+//! cannot run, or what a numeric stage reported (bad input, a setting, I/O).
 
 use std::path::PathBuf;
 
@@ -12,23 +12,9 @@ pub enum Error {
     /// A study file is malformed or invalid; the message names file, field and value.
     #[error("{0}")]
     Spec(String),
-    /// A file could not be read or written.
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    /// A setting is out of range or inconsistent.
-    #[error("setting `{field}` = {value}: {message}")]
-    Setting {
-        field: String,
-        value: String,
-        message: String,
-    },
-    /// Bad input data (trial, model, marker set); the message names file and item.
-    #[error("{0}")]
-    Input(String),
+    /// Bad input, an out-of-range setting or I/O, as the numeric stages name them.
+    #[error(transparent)]
+    Stage(#[from] i2s_biomech::Error),
     /// A shared computation failed earlier (its message, cached).
     #[error("job failed: {0}")]
     Job(String),
@@ -40,44 +26,38 @@ pub enum Error {
 }
 
 impl Error {
-    /// Shorthand for a setting error naming field and value.
+    /// Bad input data (trial, marker set); the message names file and item.
+    pub fn input(message: impl Into<String>) -> Self {
+        Error::Stage(i2s_biomech::Error::Input(message.into()))
+    }
+
+    /// A file that could not be read or written.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Stage(i2s_biomech::Error::Io {
+            path: path.into(),
+            source,
+        })
+    }
+
+    /// A setting out of range, naming field and value.
     pub fn setting(field: &str, value: impl ToString, message: impl Into<String>) -> Self {
-        Error::Setting {
-            field: field.to_string(),
-            value: value.to_string(),
-            message: message.into(),
-        }
+        Error::Stage(i2s_biomech::Error::setting(field, value, message))
     }
 
     /// Whether another attempt could go differently: I/O and what this build cannot do
     /// (another worker's build may); bad input, settings and specs fail the same way
     /// every time.
     pub fn retryable(&self) -> bool {
-        matches!(self, Error::Io { .. } | Error::Unsupported(_))
-    }
-}
-
-impl From<i2s_biomech::Error> for Error {
-    fn from(e: i2s_biomech::Error) -> Self {
-        match e {
-            i2s_biomech::Error::Io { path, source } => Error::Io { path, source },
-            i2s_biomech::Error::Setting {
-                field,
-                value,
-                message,
-            } => Error::Setting {
-                field,
-                value,
-                message,
-            },
-            i2s_biomech::Error::Input(m) => Error::Input(m),
-        }
+        matches!(
+            self,
+            Error::Stage(i2s_biomech::Error::Io { .. }) | Error::Unsupported(_)
+        )
     }
 }
 
 impl From<i2s_biomech::model::ModelError> for Error {
     fn from(e: i2s_biomech::model::ModelError) -> Self {
-        Error::Input(e.to_string())
+        i2s_biomech::Error::from(e).into()
     }
 }
 

@@ -49,6 +49,12 @@ pub struct JobOutput {
     pub artifact: Option<Vec<u8>>,
 }
 
+/// A state from its stored name (the serde name, as `as_str` writes it).
+fn parse_name<T: serde::de::DeserializeOwned>(s: &str, what: &str) -> crate::Result<T> {
+    serde_json::from_value(Value::String(s.into()))
+        .map_err(|_| crate::Error::input(format!("unknown {what} {s:?}")))
+}
+
 /// State of a job in the queue.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -92,10 +98,7 @@ impl JobState {
 
     /// The state of a stored name; an error names the value.
     pub fn parse(s: &str) -> crate::Result<JobState> {
-        JobState::ALL
-            .into_iter()
-            .find(|j| j.as_str() == s)
-            .ok_or_else(|| crate::Error::Input(format!("unknown job state {s:?}")))
+        parse_name(s, "job state")
     }
 
     /// Whether the job will not change any more.
@@ -126,13 +129,6 @@ pub enum StudyState {
 }
 
 impl StudyState {
-    /// Every state.
-    pub const ALL: [StudyState; 3] = [
-        StudyState::Active,
-        StudyState::Finished,
-        StudyState::Cancelled,
-    ];
-
     /// The name stored in the database and shown to users.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -144,10 +140,7 @@ impl StudyState {
 
     /// The state of a stored name; an error names the value.
     pub fn parse(s: &str) -> crate::Result<StudyState> {
-        StudyState::ALL
-            .into_iter()
-            .find(|j| j.as_str() == s)
-            .ok_or_else(|| crate::Error::Input(format!("unknown study state {s:?}")))
+        parse_name(s, "study state")
     }
 }
 
@@ -199,14 +192,5 @@ impl ExportRow {
             metrics: metrics.into_iter().map(|(k, v)| (k, Some(v))).collect(),
             artifact: None,
         }
-    }
-
-    /// A metric's finite value.
-    pub fn metric(&self, name: &str) -> Option<f64> {
-        self.metrics
-            .get(name)
-            .copied()
-            .flatten()
-            .filter(|v| v.is_finite())
     }
 }

@@ -12,7 +12,6 @@ use i2s_biomech::dynamics::DynamicsResult;
 
 use crate::context::TrialContext;
 use crate::job::JobOutput;
-use crate::Result;
 
 pub use i2s_biomech::dynamics::validate::{component_label, component_name, COMPONENTS};
 /// Suffixes of the per-foot metrics, `[right, left]`.
@@ -125,7 +124,7 @@ pub fn curves_csv(ctx: &TrialContext, d: &DynamicsResult) -> Vec<u8> {
 /// Metrics of a prediction against the measured plates (per foot and mean, the
 /// whole-body comparison), solver bookkeeping, the clean-frame rules' counts, arm swing,
 /// body mass, and the curves artifact.
-pub fn against_plates(ctx: &TrialContext, d: &DynamicsResult) -> Result<JobOutput> {
+pub fn against_plates(ctx: &TrialContext, d: &DynamicsResult) -> JobOutput {
     let table = validate::compare(d, [&ctx.measured[0], &ctx.measured[1]]);
     let mut m = BTreeMap::new();
     if let Some(s) = &table.mean {
@@ -157,10 +156,10 @@ pub fn against_plates(ctx: &TrialContext, d: &DynamicsResult) -> Result<JobOutpu
         m.insert(format!("arm_swing{suffix}"), f64::from(u8::from(swing)));
     }
     body_mass_metrics(&mut m, ctx);
-    Ok(JobOutput {
+    JobOutput {
         metrics: m,
         artifact: Some(curves_csv(ctx, d)),
-    })
+    }
 }
 
 /// `body_mass_kg` (the dynamics' mass), `body_mass_subject_kg` (study or file) and

@@ -38,10 +38,7 @@ impl Table {
 }
 
 fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> Error + '_ {
-    move |e| Error::Io {
-        path: path.to_path_buf(),
-        source: std::io::Error::other(e.to_string()),
-    }
+    move |e| Error::io(path, std::io::Error::other(e.to_string()))
 }
 
 /// Runs of finite points (a NaN ends a line, so gaps stay gaps).
@@ -327,10 +324,7 @@ fn colour(v: f64, lo: f64, hi: f64) -> RGBColor {
 
 /// Creates `dir` for a plot.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|source| Error::Io {
-        path: dir.to_path_buf(),
-        source,
-    })
+    std::fs::create_dir_all(dir).map_err(|source| Error::io(dir.to_path_buf(), source))
 }
 
 #[cfg(test)]

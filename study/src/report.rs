@@ -78,7 +78,7 @@ pub fn cell(v: Option<f64>) -> String {
     }
 }
 
-pub use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary as stats};
+use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary};
 
 /// Statistics of every metric over the done sample jobs.
 pub fn sample_stats(rows: &[ExportRow]) -> String {
@@ -107,7 +107,7 @@ pub fn sample_stats(rows: &[ExportRow]) -> String {
         "metric", "x̄", "x̃", "x̌", "x̂", "s", "CI95(x̄)"
     );
     for (k, v) in metrics.iter().filter(|(k, _)| keep(k)) {
-        let [mean, med, min, max, sd] = stats(v);
+        let [mean, med, min, max, sd] = summary(v);
         let (lo, hi) = bootstrap_ci(v, 2000, 7);
         let _ = writeln!(
             s,
@@ -171,7 +171,7 @@ mod tests {
 
     #[test]
     fn statistics_of_known_samples() {
-        let [mean, med, min, max, sd] = stats(&[1.0, 2.0, 3.0, 4.0]);
+        let [mean, med, min, max, sd] = summary(&[1.0, 2.0, 3.0, 4.0]);
         assert_eq!((mean, med, min, max), (2.5, 2.5, 1.0, 4.0));
         assert!((sd - 1.290_994_448_735_805_6).abs() < 1e-12);
         let v: Vec<f64> = (0..200).map(|i| (i % 10) as f64).collect();

@@ -71,21 +71,24 @@ pub struct MonteCarlo {
     pub params: BTreeMap<String, Distribution>,
 }
 
-/// A study spec as written in the TOML file.
+/// A study spec: as written in its TOML file ([`StudySpec`]: input paths, typed
+/// settings) or as the queue stores it and a worker receives it with every job
+/// ([`StoredSpec`]). The two differ only in how inputs and the `[pipeline]` table are
+/// held.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct StudySpec {
+pub struct Spec<I, P> {
     /// Study name, unique in a database.
     pub name: String,
     /// Seed from which every job's random draws derive.
     pub seed: u64,
     /// Study kind: a name of [`crate::kinds::REGISTRY`].
     pub kind: String,
-    /// Trial file(s), relative to the spec file.
-    pub trials: Vec<PathBuf>,
+    /// Trial file(s): paths relative to the spec file, or stored inputs.
+    pub trials: Vec<I>,
     /// Optional model files served to workers (default: the model built into the worker).
-    #[serde(default)]
-    pub model_files: Vec<PathBuf>,
+    #[serde(default = "Vec::new")]
+    pub model_files: Vec<I>,
     /// Leasing priority relative to other active studies (≥ 1).
     #[serde(default = "default_priority")]
     pub priority: u32,
@@ -103,8 +106,11 @@ pub struct StudySpec {
     pub monte_carlo: Option<MonteCarlo>,
     /// Pipeline settings.
     #[serde(default)]
-    pub pipeline: PipelineSettings,
+    pub pipeline: P,
 }
+
+/// A study spec as written in its TOML file.
+pub type StudySpec = Spec<PathBuf, PipelineSettings>;
 
 /// An input file as the stored spec names it: its file name and content hash.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -119,29 +125,9 @@ pub struct StoredInput {
 /// are it with the job's setting parameters on top ([`crate::settings::job_settings`]),
 /// so a value this build does not know is that job's `Unsupported`, not a refusal of
 /// the whole lease.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StoredSpec {
-    pub name: String,
-    pub seed: u64,
-    pub kind: String,
-    pub trials: Vec<StoredInput>,
-    #[serde(default)]
-    pub model_files: Vec<StoredInput>,
-    #[serde(default = "default_priority")]
-    pub priority: u32,
-    #[serde(default = "default_max_attempts")]
-    pub max_attempts: u32,
-    #[serde(default)]
-    pub subject: SubjectOverrides,
-    #[serde(default)]
-    pub grid: Option<Grid>,
-    #[serde(default)]
-    pub monte_carlo: Option<MonteCarlo>,
-    #[serde(default)]
-    pub pipeline: serde_json::Map<String, Value>,
-}
+pub type StoredSpec = Spec<StoredInput, serde_json::Map<String, Value>>;
 
-impl StoredSpec {
+impl Spec<StoredInput, serde_json::Map<String, Value>> {
     /// The stored form of a bare `[pipeline]` table (tests and tools that run one job).
     pub fn with_pipeline(kind: &str, pipeline: Value) -> StoredSpec {
         StoredSpec {

@@ -150,7 +150,7 @@ fn unknown_kind(kind: &str) -> String {
     )
 }
 
-impl StudySpec {
+impl<I, P> crate::schema::Spec<I, P> {
     /// The spec's kind from the registry; an error names the field and the known kinds.
     pub fn kind(&self) -> Result<&'static dyn Kind> {
         kinds::lookup(&self.kind).ok_or_else(|| Error::Spec(unknown_kind(&self.kind)))
@@ -172,10 +172,7 @@ pub fn job_count(spec: &StudySpec) -> u64 {
 /// Errors name the file, field and path; nothing is written anywhere.
 pub fn read_study_file(path: &Path) -> Result<(String, BTreeMap<String, Vec<u8>>)> {
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| Error::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path.to_path_buf(), e))?;
     let spec = parse_spec(&text, &file)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut inputs = BTreeMap::new();

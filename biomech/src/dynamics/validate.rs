@@ -117,7 +117,7 @@ pub fn component_label(c: usize) -> String {
     format!("{} / {unit}", component_name(c))
 }
 
-pub use crate::numeric::stats::{e_r, pearson};
+use crate::numeric::stats::{e_r, pearson};
 
 /// A measured reaction of foot `foot` (0 right, 1 left) in frame `k`, expressed like the
 /// prediction: in that frame's ankle-projected frame, forces / BW, moments about the

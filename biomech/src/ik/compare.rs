@@ -137,7 +137,7 @@ pub struct IkReport {
     pub hat_rigid: bool,
 }
 
-pub use crate::numeric::stats::{centered_rmse, pearson};
+use crate::numeric::stats::{centered_rmse, pearson};
 
 /// A reference angle series to compare against: our coordinate, its label, degrees, and
 /// a sign (+1/−1) mapping the reference convention to ours.

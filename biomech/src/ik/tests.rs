@@ -7,6 +7,7 @@ use super::solver::*;
 use super::*;
 use crate::model::scaling::{Anthropometry, JointCentres, Landmarks, MarkerTable, ScaleReport};
 use crate::model::{Model, ModelError, HAT};
+use crate::numeric::stats::{centered_rmse, pearson};
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 mod cases {

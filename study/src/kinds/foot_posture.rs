@@ -86,10 +86,6 @@ impl Kind for FootPosture {
         foot_posture_job(&ctx, settings, &job.params, super::is_baseline(&job.params))
     }
 
-    fn report(&self, rows: &[ExportRow]) -> String {
-        report::sample_stats(rows)
-    }
-
     fn plots(&self, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>> {
         let mut written = Vec::new();
 
@@ -126,10 +122,6 @@ impl Kind for FootPosture {
         }
         Ok(written)
     }
-
-    fn plots_need_artifacts(&self) -> bool {
-        false
-    }
 }
 
 /// Side of the foot-posture perturbation (`pipeline.foot_posture_side`).
@@ -150,11 +142,11 @@ pub fn foot_posture_job(
     let base = ctx.undisturbed(settings)?;
     if baseline {
         // The undisturbed prediction, with its validation against the plates.
-        return metrics::against_plates(ctx, &base);
+        return Ok(metrics::against_plates(ctx, &base));
     }
     let get = |n: &str| {
         params.get(n).and_then(Value::as_f64).ok_or_else(|| {
-            Error::Input(format!(
+            Error::input(format!(
                 "foot_posture job needs a numeric parameter `{n}` (grid axis)"
             ))
         })
@@ -192,7 +184,7 @@ pub fn foot_posture_job(
         }
     }
     if p[0].len() < 10 {
-        return Err(Error::Input(format!(
+        return Err(Error::input(format!(
             "{}: the perturbed foot carries ≥ 5 % BW in fewer than 10 frames",
             ctx.trial.source
         )));

@@ -53,12 +53,18 @@ pub trait Kind: Sync {
         job: &JobInput,
         settings: &PipelineSettings,
     ) -> Result<JobOutput>;
-    /// The report printed after a run and by `report`.
-    fn report(&self, rows: &[ExportRow]) -> String;
-    /// SVG plots into `dir`; returns the files written (none if the kind has no plots).
-    fn plots(&self, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>>;
+    /// The report printed after a run and by `report` (default: the sample statistics).
+    fn report(&self, rows: &[ExportRow]) -> String {
+        crate::report::sample_stats(rows)
+    }
+    /// SVG plots into `dir`; returns the files written (default: none).
+    fn plots(&self, _rows: &[ExportRow], _dir: &Path) -> Result<Vec<PathBuf>> {
+        Ok(Vec::new())
+    }
     /// Whether [`Kind::plots`] reads the job artifacts (exports then load them).
-    fn plots_need_artifacts(&self) -> bool;
+    fn plots_need_artifacts(&self) -> bool {
+        false
+    }
 }
 
 /// Every study kind this build knows, built or not.

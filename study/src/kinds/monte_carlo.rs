@@ -5,8 +5,6 @@
 //! and stored today; its jobs need the IMU simulation and tracking stages, which this
 //! build does not have yet.
 
-use std::path::{Path, PathBuf};
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::Distribution as _;
@@ -14,11 +12,11 @@ use serde_json::{json, Value};
 
 use super::Kind;
 use crate::context::ContextCache;
-use crate::job::{ExportRow, JobInput, JobOutput};
+use crate::job::{JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{Distribution, JobDef, StudySpec};
 use crate::settings::PipelineSettings;
-use crate::{report, Result};
+use crate::Result;
 
 /// The `monte_carlo` kind.
 pub struct MonteCarlo;
@@ -99,17 +97,5 @@ impl Kind for MonteCarlo {
 
     fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
         Err(super::not_built(self))
-    }
-
-    fn report(&self, rows: &[ExportRow]) -> String {
-        report::sample_stats(rows)
-    }
-
-    fn plots(&self, _: &[ExportRow], _: &Path) -> Result<Vec<PathBuf>> {
-        Ok(Vec::new())
-    }
-
-    fn plots_need_artifacts(&self) -> bool {
-        false
     }
 }

@@ -4,15 +4,13 @@
 //! simulation and tracking stages, which this build does not have yet, so workers of
 //! this build do not declare it and are never leased its jobs.
 
-use std::path::{Path, PathBuf};
-
 use super::Kind;
 use crate::context::ContextCache;
-use crate::job::{ExportRow, JobInput, JobOutput};
+use crate::job::{JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{JobDef, StudySpec};
 use crate::settings::PipelineSettings;
-use crate::{report, Result};
+use crate::Result;
 
 /// The `systematic` kind.
 pub struct Systematic;
@@ -54,17 +52,5 @@ impl Kind for Systematic {
 
     fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
         Err(super::not_built(self))
-    }
-
-    fn report(&self, rows: &[ExportRow]) -> String {
-        report::sample_stats(rows)
-    }
-
-    fn plots(&self, _: &[ExportRow], _: &Path) -> Result<Vec<PathBuf>> {
-        Ok(Vec::new())
-    }
-
-    fn plots_need_artifacts(&self) -> bool {
-        false
     }
 }

@@ -146,9 +146,9 @@ impl Kind for Validation {
 /// A `validation` job.
 pub fn validation_job(ctx: &TrialContext, settings: &PipelineSettings) -> Result<JobOutput> {
     let d = ctx.solve(&ctx.reference.ik.q_filtered, settings)?;
-    let mut out = metrics::against_plates(ctx, &d)?;
+    let mut out = metrics::against_plates(ctx, &d);
     if !out.metrics.contains_key(metrics::R_FZ) {
-        return Err(Error::Input(format!(
+        return Err(Error::input(format!(
             "{}: no foot has ≥ 10 frames alone on one force plate: nothing to validate against",
             ctx.trial.source
         )));
