@@ -1,10 +1,9 @@
-//! Minimal C3D parameter-section reader.
+//! C3D reader: header, parameter section, 3D points and analog samples.
 //!
-//! `c3dio` parses the header and the 3D/analog data, but it *consumes* the groups it
-//! understands (POINT, ANALOG, FORCE_PLATFORM, EVENT) out of its parameter table and
-//! keeps no parameter names we can read back. We therefore read the parameter section
-//! ourselves (it is small and well specified) and use `c3dio` only for the data
-//! section.
+//! Everything is read here (no external C3D crate): the parameter table keeps every
+//! group and name so other modules can look them up, and the data section is laid
+//! out from the header and the POINT/ANALOG parameters, cross-checked against the
+//! file size where vendors disagree with themselves (see [`DataLayout::new`]).
 //!
 //! Layout (C3D user guide, ch. 3): the header's first byte gives the 512-byte block
 //! where parameters start; that block begins with 4 bytes (`[1] = 0x50`, `[2]` = number
@@ -14,6 +13,20 @@
 //! (counted from the offset field itself; 0 ends the chain), then for parameters:
 //! `i8 type` (−1 char, 1 byte, 2 i16, 4 f32), `u8 ndims`, dims, data (column-major,
 //! first dimension fastest), `u8 desc_len`, description.
+//!
+//! # Tolerance (what real files from the c3d.org sample suite need)
+//! Each tolerance is recorded as a note in [`ParamTable::notes`] / [`DataLayout::new_with_notes`].
+//! - The header's parameter block count is often too small (Motion Analysis, Mega,
+//!   Vicon 1990s): the section is taken to extend to the data start block of the
+//!   header when that lies further.
+//! - The offset to the next record is unsigned (as ezc3d reads it). If it points past
+//!   the section, the record directly following the current one (its end, after the
+//!   description) is tried instead — some writers stored that offset in the wrong
+//!   byte order; if nothing plausible is there, the chain ends there.
+//! - A record that does not fit in the section, or has an unknown data type, ends the
+//!   chain (keeping what was read) instead of refusing the file.
+//! - Strings are trimmed of blanks and NULs; missing `POINT:UNITS` is left to the
+//!   caller (the standard's default is mm).
 
 use std::collections::HashMap;
 
@@ -97,7 +110,11 @@ impl Param {
             c.len().max(1)
         };
         c.chunks(w)
-            .map(|ch| String::from_utf8_lossy(ch).trim().to_string())
+            .map(|ch| {
+                String::from_utf8_lossy(ch)
+                    .trim_matches(|c: char| c.is_whitespace() || c == '\0')
+                    .to_string()
+            })
             .collect()
     }
     /// First string (for scalar char parameters such as units).
@@ -111,12 +128,145 @@ impl Param {
 pub struct ParamTable {
     /// Processor type of the file.
     pub processor: Option<Processor>,
+    /// Deviations from the standard that were tolerated while reading (empty for a
+    /// clean file), e.g. a parameter chain that ran past the declared section.
+    pub notes: Vec<String>,
     groups: HashMap<String, HashMap<String, Param>>,
 }
 
 /// Why the parameter section could not be read.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ParamError(pub String);
+
+/// One record of the parameter chain, as far as it could be decoded.
+enum Record {
+    /// A group (id > 0 here) and where the record ends (after its description).
+    Group { id: i8, name: String, end: usize },
+    /// A parameter of group `group`.
+    Param {
+        group: i8,
+        name: String,
+        param: Param,
+        end: usize,
+    },
+}
+
+/// Decodes the record at `p` (name length byte) whose `next` offset field is at `q`,
+/// within `bytes[..end]`. `Err` says why it does not fit.
+fn decode_record(
+    bytes: &[u8],
+    processor: Processor,
+    p: usize,
+    end: usize,
+) -> Result<(Record, usize, u16), String> {
+    let need = |at: usize, n: usize| -> Result<(), String> {
+        if at + n > end {
+            Err(format!(
+                "parameter record at byte {p} runs past the parameter section (ends at {end})"
+            ))
+        } else {
+            Ok(())
+        }
+    };
+    need(p, 2)?;
+    let name_len = (bytes[p] as i8).unsigned_abs() as usize;
+    let id = bytes[p + 1] as i8;
+    need(p + 2, name_len + 2)?;
+    let name = String::from_utf8_lossy(&bytes[p + 2..p + 2 + name_len])
+        .trim_matches(|c: char| c.is_whitespace() || c == '\0')
+        .to_uppercase();
+    let q = p + 2 + name_len;
+    let next = processor.i16([bytes[q], bytes[q + 1]]) as u16;
+    let description_end = |at: usize| -> Result<usize, String> {
+        // description length byte and text; a record cut inside its description
+        // still counts (the description is not used)
+        if at >= end {
+            return Ok(end);
+        }
+        Ok((at + 1 + bytes[at] as usize).min(end))
+    };
+    if id < 0 {
+        let end_at = description_end(q + 2)?;
+        return Ok((
+            Record::Group {
+                id: -id,
+                name,
+                end: end_at,
+            },
+            q,
+            next,
+        ));
+    }
+    let mut r = q + 2;
+    need(r, 2)?;
+    let ty = bytes[r] as i8;
+    let nd = bytes[r + 1] as usize;
+    r += 2;
+    need(r, nd)?;
+    let dims: Vec<usize> = bytes[r..r + nd].iter().map(|&d| d as usize).collect();
+    r += nd;
+    // up to 255 dimensions of up to 255: the product can overflow
+    let count = dims
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .filter(|&c| c <= end)
+        .ok_or_else(|| {
+            format!("parameter {name} (record at byte {p}) has dimensions {dims:?} larger than the section")
+        })?;
+    let size = match ty {
+        -1 | 1 => 1,
+        2 => 2,
+        4 => 4,
+        t => {
+            return Err(format!(
+                "parameter {name} (record at byte {p}) has unknown data type {t}"
+            ))
+        }
+    };
+    need(r, count * size)?;
+    let raw = &bytes[r..r + count * size];
+    let data = match ty {
+        -1 => ParamData::Char(raw.to_vec()),
+        1 => ParamData::Byte(raw.to_vec()),
+        2 => ParamData::Int(
+            raw.chunks_exact(2)
+                .map(|c| processor.i16([c[0], c[1]]))
+                .collect(),
+        ),
+        _ => ParamData::Float(
+            raw.chunks_exact(4)
+                .map(|c| processor.f32([c[0], c[1], c[2], c[3]]))
+                .collect(),
+        ),
+    };
+    let end_at = description_end(r + count * size)?;
+    Ok((
+        Record::Param {
+            group: id,
+            name,
+            param: Param { dims, data },
+            end: end_at,
+        },
+        q,
+        next,
+    ))
+}
+
+/// Whether `p` looks like the start of a parameter record: a printable name of the
+/// given length and a non-zero group id.
+fn plausible_record(bytes: &[u8], p: usize, end: usize) -> bool {
+    if p + 2 > end {
+        return false;
+    }
+    let n = (bytes[p] as i8).unsigned_abs() as usize;
+    let id = bytes[p + 1] as i8;
+    n > 0
+        && id != 0
+        && p + 2 + n <= end
+        && bytes[p + 2..p + 2 + n]
+            .iter()
+            .all(|&c| c.is_ascii_graphic() || c == b' ')
+}
 
 impl ParamTable {
     /// Parses the parameter section of a C3D byte image.
@@ -144,77 +294,89 @@ impl ParamTable {
             86 => Processor::Mips,
             p => return Err(ParamError(format!("unknown processor type {p}"))),
         };
+        let mut notes = Vec::new();
         let n_blocks = bytes[start + 2] as usize;
-        let end = (start + n_blocks.max(1) * 512).min(bytes.len());
+        let declared_end = start + n_blocks.max(1) * 512;
+        // The header's data start block (word 9) bounds the section from above when
+        // the declared block count is too small.
+        let header_data_start = processor.i16([bytes[16], bytes[17]]) as u16 as usize;
+        let data_offset = header_data_start.saturating_sub(1) * 512;
+        let end = if data_offset > declared_end {
+            data_offset
+        } else {
+            declared_end
+        }
+        .min(bytes.len());
         let mut table = ParamTable {
             processor: Some(processor),
+            notes: Vec::new(),
             groups: HashMap::new(),
         };
         let mut group_names: HashMap<i8, String> = HashMap::new();
         let mut pending: Vec<(i8, String, Param)> = Vec::new();
         let mut p = start + 4;
-        let need = |p: usize, n: usize| -> Result<(), ParamError> {
-            if p + n > end {
-                Err(ParamError(format!(
-                    "parameter record at byte {p} runs past the parameter section (ends at {end})"
-                )))
-            } else {
-                Ok(())
-            }
-        };
+        let mut past_declared = false;
         loop {
-            need(p, 2)?;
+            if p + 2 > end {
+                notes.push(format!(
+                    "parameter chain ends at byte {p} without a terminating record"
+                ));
+                break;
+            }
             let name_len = (bytes[p] as i8).unsigned_abs() as usize;
             let id = bytes[p + 1] as i8;
             if name_len == 0 || id == 0 {
                 break;
             }
-            need(p + 2, name_len + 2)?;
-            let name = String::from_utf8_lossy(&bytes[p + 2..p + 2 + name_len])
-                .trim()
-                .to_uppercase();
-            let q = p + 2 + name_len;
-            let next = processor.i16([bytes[q], bytes[q + 1]]);
-            if id < 0 {
-                group_names.insert(-id, name);
-            } else {
-                let mut r = q + 2;
-                need(r, 2)?;
-                let ty = bytes[r] as i8;
-                let nd = bytes[r + 1] as usize;
-                r += 2;
-                need(r, nd)?;
-                let dims: Vec<usize> = bytes[r..r + nd].iter().map(|&d| d as usize).collect();
-                r += nd;
-                let count: usize = dims.iter().product();
-                let size = (ty as i32).unsigned_abs() as usize;
-                need(r, count * size)?;
-                let raw = &bytes[r..r + count * size];
-                let data = match ty {
-                    -1 => ParamData::Char(raw.to_vec()),
-                    1 => ParamData::Byte(raw.to_vec()),
-                    2 => ParamData::Int(
-                        raw.chunks_exact(2)
-                            .map(|c| processor.i16([c[0], c[1]]))
-                            .collect(),
-                    ),
-                    4 => ParamData::Float(
-                        raw.chunks_exact(4)
-                            .map(|c| processor.f32([c[0], c[1], c[2], c[3]]))
-                            .collect(),
-                    ),
-                    t => {
-                        return Err(ParamError(format!(
-                            "parameter {name} has unknown data type {t}"
-                        )))
-                    }
-                };
-                pending.push((id, name, Param { dims, data }));
+            let (record, q, next) = match decode_record(bytes, processor, p, end) {
+                Ok(r) => r,
+                Err(why) => {
+                    notes.push(format!("{why}; the parameter chain ends there"));
+                    break;
+                }
+            };
+            let record_end = match record {
+                Record::Group { id, name, end } => {
+                    group_names.insert(id, name);
+                    end
+                }
+                Record::Param {
+                    group,
+                    name,
+                    param,
+                    end,
+                } => {
+                    pending.push((group, name, param));
+                    end
+                }
+            };
+            if !past_declared && record_end > declared_end {
+                past_declared = true;
+                notes.push(format!(
+                    "parameters run past the {n_blocks} block(s) the header declares (to byte {end})"
+                ));
             }
-            if next <= 0 {
+            if next == 0 {
                 break;
             }
-            p = q + next as usize;
+            let by_offset = q + next as usize;
+            if by_offset + 2 <= end {
+                p = by_offset;
+            } else if plausible_record(bytes, record_end, end)
+                || (record_end + 2 <= end && bytes[record_end] == 0)
+            {
+                notes.push(format!(
+                    "record at byte {p}: next-record offset {next} points past the section; \
+                     continued with the record that follows it (byte {record_end})"
+                ));
+                p = record_end;
+            } else {
+                notes.push(format!(
+                    "record at byte {p}: next-record offset {next} points past the section; \
+                     the parameter chain ends there"
+                ));
+                break;
+            }
         }
         for (gid, name, param) in pending {
             let group = group_names
@@ -223,6 +385,7 @@ impl ParamTable {
                 .unwrap_or_else(|| format!("#{gid}"));
             table.groups.entry(group).or_default().insert(name, param);
         }
+        table.notes = notes;
         Ok(table)
     }
 
@@ -260,69 +423,262 @@ impl ParamTable {
     }
 }
 
-/// Where and how the 3D/analog data are stored (header + POINT parameters).
+/// Where and how the 3D/analog data are stored (header + POINT/ANALOG parameters).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DataLayout {
     /// Byte order / float format.
     pub processor: Processor,
     /// Points per frame.
     pub n_points: usize,
-    /// Analog samples (all channels) per frame.
+    /// Analog samples (all channels) per frame: `analog_channels · analog_samples_per_frame`.
     pub analog_per_frame: usize,
+    /// Analog channels stored in each analog sample.
+    pub analog_channels: usize,
+    /// Analog samples per channel per 3D frame.
+    pub analog_samples_per_frame: usize,
     /// Number of frames.
     pub frames: usize,
+    /// File frame number of the first frame (header word 4).
+    pub first_frame: usize,
     /// `POINT:SCALE`; negative = float storage.
     pub scale: f64,
     /// Byte offset of the data section.
     pub data_offset: usize,
     /// Header frame rate (Hz).
     pub header_rate: f64,
+    /// 3D frame rate used for the layout: `POINT:RATE`, else the header rate.
+    pub point_rate: f64,
+}
+
+/// First value of a parameter as an unsigned 16-bit count (C3D stores counts in
+/// signed words; Vicon stores large frame counts as floats).
+fn count_param(params: &ParamTable, group: &str, name: &str) -> Option<usize> {
+    let p = params.get(group, name)?;
+    match &p.data {
+        ParamData::Float(v) => v
+            .first()
+            .filter(|x| x.is_finite() && **x >= 0.0)
+            .map(|x| x.round() as usize),
+        _ => p.ints().first().map(|&v| v as u16 as usize),
+    }
 }
 
 impl DataLayout {
     /// Reads the layout and checks that the file holds all the frames it declares.
     pub fn new(bytes: &[u8], params: &ParamTable) -> Result<DataLayout, String> {
-        let processor = params.processor.unwrap_or(Processor::Intel);
-        let w =
-            |i: usize| -> usize { processor.i16([bytes[2 * i], bytes[2 * i + 1]]) as u16 as usize };
-        let n_points = w(1);
-        let analog_per_frame = w(2);
-        let (first, last) = (w(3), w(4));
-        let header_scale = processor.f32([bytes[12], bytes[13], bytes[14], bytes[15]]) as f64;
-        let scale = params.float("POINT", "SCALE").unwrap_or(header_scale);
-        let header_rate = processor.f32([bytes[20], bytes[21], bytes[22], bytes[23]]) as f64;
-        let data_start = params
-            .get("POINT", "DATA_START")
-            .and_then(|p| p.ints().first().copied())
-            .map(|v| v as u16 as usize)
-            .filter(|&v| v >= 1)
-            .unwrap_or(w(8));
-        if data_start < 1 {
-            return Err(format!("data start block {data_start} invalid"));
-        }
-        let frames = params
-            .get("POINT", "FRAMES")
-            .and_then(|p| p.ints().first().copied())
-            .map(|f| f as u16 as usize)
-            .filter(|&f| f > 0)
-            .unwrap_or_else(|| (last + 1).saturating_sub(first));
-        let layout = DataLayout {
-            processor,
-            n_points,
-            analog_per_frame,
-            frames,
-            scale,
-            data_offset: (data_start - 1) * 512,
-            header_rate,
-        };
-        let need = layout.data_offset + frames * layout.bytes_per_frame();
-        if bytes.len() < need {
+        DataLayout::new_with_notes(bytes, params).map(|(l, _)| l)
+    }
+
+    /// As [`DataLayout::new`], also returning the inconsistencies that were resolved.
+    ///
+    /// Parameters are taken over the header (as the C3D user guide and ezc3d do), but
+    /// vendors disagree with themselves: where the header and the parameters give
+    /// different point counts or analog samples per frame, the candidate that makes
+    /// the data section end in the file's last 512-byte block wins, then the first
+    /// one that fits in the file. Analog samples per frame candidates, in order:
+    /// header total (word 3) when it equals `ANALOG:USED ×` (`ANALOG:RATE / POINT:RATE`),
+    /// `ANALOG:USED ×` the rate ratio (when whole), the header total, and
+    /// `ANALOG:USED ×` the header's samples per channel (word 10).
+    pub fn new_with_notes(
+        bytes: &[u8],
+        params: &ParamTable,
+    ) -> Result<(DataLayout, Vec<String>), String> {
+        if bytes.len() < 512 {
             return Err(format!(
-                "truncated: {} bytes, but {frames} frames of {n_points} points and {analog_per_frame} analog samples need {need} bytes",
+                "file is {} bytes, shorter than the 512-byte header",
                 bytes.len()
             ));
         }
-        Ok(layout)
+        let mut notes = Vec::new();
+        let processor = params.processor.unwrap_or(Processor::Intel);
+        let w =
+            |i: usize| -> usize { processor.i16([bytes[2 * i], bytes[2 * i + 1]]) as u16 as usize };
+        let header_points = w(1);
+        let header_analog = w(2);
+        let (first, last) = (w(3), w(4));
+        let header_scale = processor.f32([bytes[12], bytes[13], bytes[14], bytes[15]]) as f64;
+        let header_spf = w(9);
+        let scale = params
+            .float("POINT", "SCALE")
+            .filter(|s| s.is_finite())
+            .unwrap_or(header_scale);
+        let header_rate = processor.f32([bytes[20], bytes[21], bytes[22], bytes[23]]) as f64;
+        let point_rate = params
+            .float("POINT", "RATE")
+            .filter(|r| r.is_finite() && *r > 0.0)
+            .unwrap_or(header_rate);
+        // Data start: POINT:DATA_START, else the header; a block at or before the
+        // parameter section (Motion Analysis writes 1) is not a data start.
+        let param_block = bytes[0] as usize;
+        let mut data_starts = vec![];
+        for v in [count_param(params, "POINT", "DATA_START"), Some(w(8))]
+            .into_iter()
+            .flatten()
+        {
+            if v > param_block && (v - 1) * 512 <= bytes.len() && !data_starts.contains(&v) {
+                data_starts.push(v);
+            }
+        }
+        if data_starts.is_empty() {
+            return Err(format!(
+                "no valid data start block (header {}, POINT:DATA_START {:?}, parameters at block {param_block})",
+                w(8),
+                count_param(params, "POINT", "DATA_START")
+            ));
+        }
+        let header_frames = (last + 1).saturating_sub(first);
+        let mut frame_counts = vec![];
+        if let Some(f) = count_param(params, "POINT", "FRAMES").filter(|&f| f > 0) {
+            frame_counts.push(f);
+        }
+        if header_frames > 0 && !frame_counts.contains(&header_frames) {
+            frame_counts.push(header_frames);
+        }
+        if frame_counts.is_empty() {
+            frame_counts.push(0);
+        }
+        let word = if scale < 0.0 { 4 } else { 2 };
+
+        // --- candidates ---
+        let mut point_counts = vec![];
+        if let Some(n) = count_param(params, "POINT", "USED") {
+            point_counts.push(n);
+        }
+        if !point_counts.contains(&header_points) {
+            point_counts.push(header_points);
+        }
+        let channels = count_param(params, "ANALOG", "USED").unwrap_or_else(|| {
+            if header_spf > 0 {
+                header_analog / header_spf
+            } else {
+                0
+            }
+        });
+        let mut analog_totals: Vec<usize> = Vec::new();
+        if channels == 0 {
+            analog_totals.push(0);
+            if header_analog > 0 {
+                // data present that no channel describes: skip it, but keep the layout
+                analog_totals.push(header_analog);
+            }
+        } else {
+            let ratio = params
+                .float("ANALOG", "RATE")
+                .filter(|r| r.is_finite() && *r > 0.0)
+                .map(|r| r / point_rate)
+                .filter(|x| x.is_finite() && (x - x.round()).abs() < 1e-3 && x.round() >= 1.0)
+                .map(|x| x.round() as usize);
+            let mut cands = Vec::new();
+            if ratio.map(|k| k * channels) == Some(header_analog) {
+                cands.push(header_analog);
+            }
+            if let Some(k) = ratio {
+                cands.push(k * channels);
+            }
+            cands.push(header_analog);
+            cands.push(header_spf * channels);
+            for t in cands {
+                if t > 0 && t % channels == 0 && !analog_totals.contains(&t) {
+                    analog_totals.push(t);
+                }
+            }
+            if analog_totals.is_empty() {
+                // nothing consistent: one sample per frame, if it fits
+                analog_totals.push(channels);
+            }
+        }
+        let need =
+            |ds: usize, nf: usize, np: usize, na: usize| (ds - 1) * 512 + nf * (4 * np + na) * word;
+        let fits_exactly = |n: usize| bytes.len() >= n && bytes.len() - n < 512;
+        let mut combos = Vec::new();
+        for &ds in &data_starts {
+            for &nf in &frame_counts {
+                for &np in &point_counts {
+                    for &na in &analog_totals {
+                        combos.push((ds, nf, np, na));
+                    }
+                }
+            }
+        }
+        let choice = combos
+            .iter()
+            .find(|&&(ds, nf, np, na)| fits_exactly(need(ds, nf, np, na)))
+            .or_else(|| {
+                combos
+                    .iter()
+                    .find(|&&(ds, nf, np, na)| bytes.len() >= need(ds, nf, np, na))
+            })
+            .copied();
+        let (data_start, frames, np, na) = match choice {
+            Some(c) => c,
+            None => {
+                let (ds, nf, np, na) = combos[0];
+                let n = need(ds, nf, np, na);
+                return Err(format!(
+                    "truncated: {} bytes, but {nf} frames of {np} points and {na} analog samples need {n} bytes",
+                    bytes.len()
+                ));
+            }
+        };
+        if data_start != data_starts[0] {
+            notes.push(format!(
+                "POINT:DATA_START {} does not fit the file; used the header's block {data_start}",
+                data_starts[0]
+            ));
+        } else if data_start != w(8) {
+            notes.push(format!(
+                "header data start block {} differs from POINT:DATA_START {data_start}; used the parameter",
+                w(8)
+            ));
+        }
+        let data_offset = (data_start - 1) * 512;
+        if frames != frame_counts[0] {
+            notes.push(format!(
+                "POINT:FRAMES {} does not fit the file; used the header's {frames} frames",
+                frame_counts[0]
+            ));
+        }
+        if np != header_points {
+            notes.push(format!(
+                "header says {header_points} points per frame, POINT:USED {np}; used {np}"
+            ));
+        } else if point_counts[0] != np {
+            notes.push(format!(
+                "POINT:USED {} does not fit the file; used the header's {np} points",
+                point_counts[0]
+            ));
+        }
+        let (analog_channels, spf) = if channels == 0 {
+            if na > 0 {
+                notes.push(format!(
+                    "ANALOG:USED is 0 but the header declares {na} analog samples per frame; skipped"
+                ));
+            }
+            (0, 0)
+        } else {
+            (channels, na / channels)
+        };
+        if na != header_analog {
+            notes.push(format!(
+                "header says {header_analog} analog samples per frame; used {analog_channels} channels × {spf}"
+            ));
+        }
+        Ok((
+            DataLayout {
+                processor,
+                n_points: np,
+                analog_per_frame: na,
+                analog_channels,
+                analog_samples_per_frame: spf,
+                frames,
+                first_frame: first,
+                scale,
+                data_offset,
+                header_rate,
+                point_rate,
+            },
+            notes,
+        ))
     }
 
     fn word(&self) -> usize {
@@ -369,6 +725,223 @@ impl DataLayout {
             }
         }
         out
+    }
+}
+
+/// The analog section, converted to physical units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalogSection {
+    /// Analog sample rate (Hz): `ANALOG:RATE` when it equals samples-per-frame × the
+    /// point rate, else that product.
+    pub rate_hz: f64,
+    /// Samples per channel per 3D frame.
+    pub samples_per_frame: usize,
+    /// `ANALOG:LABELS` (+ `LABELS2`, …) as stored; may be shorter than `channels`.
+    pub labels: Vec<String>,
+    /// `ANALOG:UNITS` (+ continuations) as stored; may be shorter than `channels`.
+    pub units: Vec<String>,
+    /// Values per channel, `frames · samples_per_frame` each:
+    /// `(raw − OFFSET) · SCALE · GEN_SCALE`.
+    pub channels: Vec<Vec<f64>>,
+}
+
+/// Numeric values of `GROUP:NAME` followed by `NAME2`, `NAME3`, … (Vicon's
+/// continuation for more than 255 entries). Integers go through `int` (signed or
+/// unsigned reading of the stored word).
+fn numbers_continued(
+    params: &ParamTable,
+    group: &str,
+    name: &str,
+    mut int: impl FnMut(i16) -> f64,
+) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut k = 1;
+    loop {
+        let key = if k == 1 {
+            name.to_string()
+        } else {
+            format!("{name}{k}")
+        };
+        let Some(p) = params.get(group, &key) else {
+            break;
+        };
+        match &p.data {
+            ParamData::Int(v) => out.extend(v.iter().map(|&x| int(x))),
+            ParamData::Float(v) => out.extend(v.iter().map(|&x| x as f64)),
+            ParamData::Byte(v) => out.extend(v.iter().map(|&x| x as f64)),
+            ParamData::Char(_) => {}
+        }
+        k += 1;
+    }
+    out
+}
+
+impl DataLayout {
+    /// Reads the analog section: integer (signed, or unsigned when `ANALOG:FORMAT` is
+    /// `UNSIGNED`) or float words as the point scale says, minus `ANALOG:OFFSET`,
+    /// times the channel's `ANALOG:SCALE` and `ANALOG:GEN_SCALE`. Missing scales count
+    /// as 1, missing offsets as 0 (noted in `notes`).
+    pub fn read_analog(
+        &self,
+        bytes: &[u8],
+        params: &ParamTable,
+        notes: &mut Vec<String>,
+    ) -> AnalogSection {
+        let n = self.analog_channels;
+        let spf = self.analog_samples_per_frame;
+        let unsigned = params
+            .get("ANALOG", "FORMAT")
+            .and_then(|p| p.string())
+            .is_some_and(|f| f.eq_ignore_ascii_case("UNSIGNED"));
+        // UNSIGNED data: offsets are unsigned words too. Signed data: the one value a
+        // signed offset cannot sensibly mean, −32768, is the offset-binary midpoint
+        // +32768 that Vicon writes for 16-bit channels (ezc3d takes |offset|).
+        let mut wrapped = 0;
+        let offsets = numbers_continued(params, "ANALOG", "OFFSET", |x| {
+            if unsigned {
+                x as u16 as f64
+            } else if x == i16::MIN {
+                wrapped += 1;
+                32768.0
+            } else {
+                x as f64
+            }
+        });
+        if wrapped > 0 {
+            notes.push(format!(
+                "ANALOG:OFFSET −32768 on {wrapped} channel(s) taken as +32768"
+            ));
+        }
+        let scales = numbers_continued(params, "ANALOG", "SCALE", |x| x as f64);
+        let gen_scale = params
+            .float("ANALOG", "GEN_SCALE")
+            .filter(|g| g.is_finite())
+            .unwrap_or_else(|| {
+                if n > 0 {
+                    notes.push("ANALOG:GEN_SCALE missing; taken as 1".into());
+                }
+                1.0
+            });
+        if n > 0 && scales.len() < n {
+            notes.push(format!(
+                "ANALOG:SCALE has {} of {n} channels; the rest taken as 1",
+                scales.len()
+            ));
+        }
+        if n > 0 && offsets.len() < n {
+            notes.push(format!(
+                "ANALOG:OFFSET has {} of {n} channels; the rest taken as 0",
+                offsets.len()
+            ));
+        }
+        let wsz = self.word();
+        let p = self.processor;
+        let mut channels = vec![Vec::with_capacity(self.frames * spf); n];
+        let factor: Vec<f64> = (0..n)
+            .map(|c| scales.get(c).copied().unwrap_or(1.0) * gen_scale)
+            .collect();
+        let offset: Vec<f64> = (0..n)
+            .map(|c| offsets.get(c).copied().unwrap_or(0.0))
+            .collect();
+        for f in 0..self.frames {
+            let base = self.data_offset + f * self.bytes_per_frame() + 4 * self.n_points * wsz;
+            for s in 0..spf {
+                for (c, ch) in channels.iter_mut().enumerate() {
+                    let o = base + (s * n + c) * wsz;
+                    let b = &bytes[o..o + wsz];
+                    let raw = if wsz == 4 {
+                        p.f32([b[0], b[1], b[2], b[3]]) as f64
+                    } else if unsigned {
+                        p.i16([b[0], b[1]]) as u16 as f64
+                    } else {
+                        p.i16([b[0], b[1]]) as f64
+                    };
+                    ch.push((raw - offset[c]) * factor[c]);
+                }
+            }
+        }
+        let declared = params
+            .float("ANALOG", "RATE")
+            .filter(|r| r.is_finite() && *r > 0.0);
+        let implied = spf as f64 * self.point_rate;
+        let rate_hz = match declared {
+            Some(r) if spf == 0 || (r - implied).abs() <= 1e-6 * implied.max(1.0) => r,
+            Some(r) => {
+                notes.push(format!(
+                    "ANALOG:RATE {r} Hz disagrees with {spf} samples per frame at {} Hz; using {implied} Hz",
+                    self.point_rate
+                ));
+                implied
+            }
+            None => implied,
+        };
+        AnalogSection {
+            rate_hz,
+            samples_per_frame: spf,
+            labels: params.strings_continued("ANALOG", "LABELS"),
+            units: params.strings_continued("ANALOG", "UNITS"),
+            channels,
+        }
+    }
+}
+
+/// A C3D file read at the structure level: parameters, layout, points, analog.
+#[derive(Debug, Clone)]
+pub struct C3dFile {
+    /// The parameter table.
+    pub params: ParamTable,
+    /// Where the data are.
+    pub layout: DataLayout,
+    /// Point coordinates (file units) per point, per frame, as [`DataLayout::read_points`]
+    /// with `zero_is_missing = false`.
+    pub points: Vec<Vec<Option<[f64; 3]>>>,
+    /// `POINT:LABELS` (+ continuations), padded with `point<k>` to the point count.
+    pub point_labels: Vec<String>,
+    /// `POINT:UNITS`, or `mm` (the standard's default) when missing.
+    pub point_units: String,
+    /// The analog section.
+    pub analog: AnalogSection,
+    /// Every tolerated deviation from the standard (parameters, layout, analog).
+    pub notes: Vec<String>,
+}
+
+impl C3dFile {
+    /// Reads the whole structure of a C3D byte image; `Err` says why it is not a
+    /// readable C3D file (never panics).
+    pub fn read(bytes: &[u8]) -> Result<C3dFile, String> {
+        let params = ParamTable::parse(bytes).map_err(|e| e.0)?;
+        let (layout, mut notes) = DataLayout::new_with_notes(bytes, &params)?;
+        notes.splice(0..0, params.notes.iter().cloned());
+        let points = layout.read_points(bytes, false);
+        let mut point_labels = params.strings_continued("POINT", "LABELS");
+        if point_labels.len() < points.len() {
+            notes.push(format!(
+                "POINT:LABELS has {} of {} labels",
+                point_labels.len(),
+                points.len()
+            ));
+        }
+        for k in point_labels.len()..points.len() {
+            point_labels.push(format!("point{}", k + 1));
+        }
+        point_labels.truncate(points.len());
+        let point_units = match params.get("POINT", "UNITS").and_then(|p| p.string()) {
+            Some(u) if !u.is_empty() => u,
+            _ => {
+                notes.push("POINT:UNITS missing; taken as mm".into());
+                "mm".into()
+            }
+        };
+        let analog = layout.read_analog(bytes, &params, &mut notes);
+        Ok(C3dFile {
+            params,
+            layout,
+            points,
+            point_labels,
+            point_units,
+            analog,
+            notes,
+        })
     }
 }
 

@@ -9,7 +9,7 @@
 //! - Frame index `i` (0-based) corresponds to file frame number
 //!   `first_frame + i` (`TRIAL:ACTUAL_START_FIELD` / header) and time
 //!   `t = (first_frame + i − 1) / rate` — the convention Vicon uses for `EVENT:TIMES`.
-//! - Analog values are `(raw − OFFSET) · SCALE · GEN_SCALE` (C3D spec; done by `c3dio`),
+//! - Analog values are `(raw − OFFSET) · SCALE · GEN_SCALE` (C3D spec; [`c3d`] reads them),
 //!   kept at the analog rate.
 //! - POINT entries listed in a `POINT:TYPE_GROUPS` list (`ANGLES`, `FORCES`, `MOMENTS`,
 //!   `POWERS`) are *model outputs* with the unit of the matching `*_UNITS` parameter,
@@ -349,7 +349,8 @@ impl Trial {
             message,
         };
         let params = c3d::ParamTable::parse(bytes).map_err(|e| malformed(e.0))?;
-        let layout = c3d::DataLayout::new(bytes, &params).map_err(&malformed)?;
+        let (layout, mut notes) =
+            c3d::DataLayout::new_with_notes(bytes, &params).map_err(&malformed)?;
         let plate_types: Vec<i64> = params
             .get("FORCE_PLATFORM", "TYPE")
             .map(|p| p.ints())
@@ -368,13 +369,11 @@ impl Trial {
                 });
             }
         }
-        // c3dio reads the analog section (offset/scale applied); the 3D points we read
-        // ourselves because c3dio does not keep the sign of the residual word.
-        let data = std::panic::catch_unwind(|| {
-            c3dio::C3d::from_bytes(bytes).map_err(|e| format!("{e:?}"))
-        })
-        .map_err(|_| malformed("the C3D reader panicked on this file".into()))?
-        .map_err(malformed)?;
+        // Analog section: `(raw − OFFSET) · SCALE · GEN_SCALE` per channel (c3d.rs).
+        let section = layout.read_analog(bytes, &params, &mut notes);
+        for note in params.notes.iter().chain(&notes) {
+            tracing::debug!("{file}: tolerated: {note}");
+        }
 
         let marker_rate_hz = params.float("POINT", "RATE").unwrap_or(layout.header_rate);
         if marker_rate_hz.is_nan() || marker_rate_hz <= 0.0 {
@@ -390,7 +389,7 @@ impl Trial {
                 let hi = v.get(1).copied().unwrap_or(0) as u16 as i64;
                 (lo + 65536 * hi) as usize
             })
-            .unwrap_or(data.points.first_frame as usize)
+            .unwrap_or(layout.first_frame)
             .max(1);
         let first_frame_time_s = (first_frame as f64 - 1.0) / marker_rate_hz;
 
@@ -406,7 +405,9 @@ impl Trial {
         let length_unit = params
             .get("POINT", "UNITS")
             .and_then(|p| p.string())
+            .filter(|u| !u.is_empty())
             .unwrap_or_else(|| "mm".into());
+        let length_unit = Self::c3d_length_unit_alias(&length_unit).unwrap_or(length_unit);
         let to_m = length_scale(&length_unit).ok_or_else(|| TrialError::Data {
             file: file.clone(),
             message: format!("POINT:UNITS `{length_unit}` is not a length unit (mm, cm, m)"),
@@ -482,27 +483,22 @@ impl Trial {
         }
 
         // --- analog ---
-        let spf = data.analog.samples_per_channel_per_frame as usize;
-        let analog_rate = params
-            .float("ANALOG", "RATE")
-            .unwrap_or(data.analog.rate as f64);
-        let a_labels = {
-            let l = params.strings_continued("ANALOG", "LABELS");
-            if l.len() >= data.analog.cols() {
-                l
-            } else {
-                data.analog.labels.clone()
-            }
-        };
-        let a_units = params.strings_continued("ANALOG", "UNITS");
-        let channels = (0..data.analog.cols())
-            .map(|c| AnalogChannel {
+        let spf = section.samples_per_frame;
+        let analog_rate = section.rate_hz;
+        let a_labels = section.labels;
+        let a_units = section.units;
+        let channels = section
+            .channels
+            .into_iter()
+            .enumerate()
+            .map(|(c, values)| AnalogChannel {
                 name: a_labels
                     .get(c)
+                    .filter(|l| !l.is_empty())
                     .cloned()
                     .unwrap_or_else(|| format!("ch{}", c + 1)),
                 unit: a_units.get(c).cloned().unwrap_or_default(),
-                values: data.analog.iter_col(c).copied().collect(),
+                values,
             })
             .collect::<Vec<_>>();
         let analog = AnalogData {
@@ -564,6 +560,30 @@ impl Trial {
             trimmed: None,
             options: opts.clone(),
         })
+    }
+
+    /// Spelled-out length units some writers store in `POINT:UNITS` (`meters`, or
+    /// `mete` when cut to a 4-character parameter; `millimeters`, …), mapped to `m` /
+    /// `mm` / `cm`; `None` keeps the unit as stored (then checked by `length_scale`).
+    fn c3d_length_unit_alias(unit: &str) -> Option<String> {
+        let u = unit.trim().to_ascii_lowercase();
+        let is = |full: &str| u.len() >= 3 && full.starts_with(&u);
+        ["meters", "metres"]
+            .iter()
+            .any(|f| is(f))
+            .then(|| "m".to_string())
+            .or_else(|| {
+                ["millimeters", "millimetres"]
+                    .iter()
+                    .any(|f| is(f))
+                    .then(|| "mm".to_string())
+            })
+            .or_else(|| {
+                ["centimeters", "centimetres"]
+                    .iter()
+                    .any(|f| is(f))
+                    .then(|| "cm".to_string())
+            })
     }
 
     /// Keeps frames `[a, b)` only (markers, model outputs, analog samples, events, plate
