@@ -39,7 +39,7 @@ fn main() {
     }
     let pipe = t0.elapsed().as_secs_f64() / reps as f64;
     let r = r.unwrap();
-    let locked = ik::locked_coords(&r.model, &r.ik.markers, settings.lock_lumbar);
+    let locked = ik::locked_coords(&r.model, r.ik.trunk);
     let t1 = Instant::now();
     for _ in 0..reps {
         let (q, _) = ik::ik_frames(&r.model, &r.ik.markers, &table, &locked, &settings.solver);

@@ -132,14 +132,10 @@ impl CheckResult {
         let mut s = self.report.trial.to_text();
         let ik = &self.report.ik;
         s.push_str(&format!(
-            "\nreference kinematics ({} frames, {:.1} LM iterations/frame{})\n",
+            "\nreference kinematics ({} frames, {:.1} LM iterations/frame; {})\n",
             ik.frames,
             ik.mean_iterations,
-            if ik.hat_rigid {
-                ", HAT rigid with pelvis"
-            } else {
-                ""
-            }
+            ik.trunk.describe()
         ));
         s.push_str(&format!(
             "  marker residual per-frame RMS: mean {:.2} cm, median {:.2} cm, max {:.2} cm\n",

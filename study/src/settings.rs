@@ -127,6 +127,17 @@ pub struct PipelineSettings {
     /// closer than this to its plate's edge, or outside it, makes the frame not clean —
     /// the shoe reaches past the contact grid, m.
     pub sole_plate_margin_m: f64,
+    /// How the HAT moves: `auto` (default: the trunk markers when the marker set has
+    /// any, else `upright`), `measured`, `upright` (keeps the pelvis' smoothed
+    /// orientation: upright, facing the heading of travel) or `rigid_with_pelvis`
+    /// ([`i2s_biomech::model::trunk`]).
+    pub trunk: i2s_biomech::model::trunk::TrunkModel,
+    /// Half-width of the `upright` trunk's smoothing of the pelvis orientation, s.
+    pub trunk_smoothing_s: f64,
+    /// Pitch of the `upright` trunk: `balanced_over_hips` (default: the HAT's centre of
+    /// mass over the hip joint centres on average) or `pelvis_mean` (zero lumbar
+    /// extension on average).
+    pub trunk_pitch: i2s_biomech::model::trunk::TrunkPitch,
 }
 
 impl Default for PipelineSettings {
@@ -162,6 +173,9 @@ impl Default for PipelineSettings {
             body_mass: BodyMass::Subject,
             sole_plate_margin_m: 0.01,
             trim_to_markers: false,
+            trunk: i2s_biomech::model::trunk::TrunkModel::Auto,
+            trunk_smoothing_s: i2s_biomech::ik::TRUNK_SMOOTHING_S,
+            trunk_pitch: i2s_biomech::model::trunk::TrunkPitch::BalancedOverHips,
         }
     }
 }
@@ -194,6 +208,7 @@ impl PipelineSettings {
         positive(&f("contact_strength_bw"), self.contact_strength_bw)?;
         positive(&f("contact_velocity_limit"), self.contact_velocity_limit)?;
         positive(&f("max_sole_offset_m"), self.max_sole_offset_m)?;
+        positive(&f("trunk_smoothing_s"), self.trunk_smoothing_s)?;
         if !(self.plate_lowpass_hz.is_finite() && self.plate_lowpass_hz >= 0.0) {
             return Err(Error::setting(
                 &f("plate_lowpass_hz"),
@@ -272,6 +287,9 @@ impl PipelineSettings {
             offset_iterations: if self.optimise_marker_offsets { 3 } else { 0 },
             filter_cutoff_hz: self.filter_cutoff_hz,
             mass_convention: self.mass_convention,
+            trunk: self.trunk,
+            trunk_smoothing_s: self.trunk_smoothing_s,
+            trunk_pitch: self.trunk_pitch,
             ..i2s_biomech::ik::IkSettings::default()
         }
     }

@@ -134,7 +134,7 @@ pub struct IkReport {
     pub com_rmse_xyz_m: Option<[f64; 3]>,
     pub scale: ScaleReport,
     pub mean_iterations: f64,
-    pub hat_rigid: bool,
+    pub trunk: crate::model::trunk::TrunkSource,
 }
 
 use crate::numeric::stats::{centered_rmse, pearson};
@@ -239,6 +239,6 @@ pub fn ik_report(
         scale: r.scale.clone(),
         mean_iterations: ik.iterations.iter().sum::<usize>() as f64
             / ik.iterations.len().max(1) as f64,
-        hat_rigid: ik.hat_rigid,
+        trunk: ik.trunk,
     })
 }

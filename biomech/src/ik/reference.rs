@@ -60,6 +60,27 @@ pub fn reference_kinematics(
     if table.n_frames == 0 {
         return Err(ModelError::Input("no frames".into()));
     }
+    // The trunk: measured when the set puts markers on it that the trial has, else a
+    // model. A modelled trunk uses no upper-body marker at all (not for the IK, not to
+    // place the HAT's parts, not for the arms): the HAT is the neutral default, its frame
+    // the pelvis' at zero lumbar angles, as on a lower-body trial.
+    let trunk_data = specs
+        .iter()
+        .any(|sp| is_trunk_segment(&sp.segment) && table.index(&sp.name).is_some());
+    let trunk = s.trunk.resolve(trunk_data)?;
+    let (specs, landmarks) = if trunk.is_measured() {
+        (specs.to_vec(), landmarks.clone())
+    } else {
+        (
+            specs
+                .iter()
+                .filter(|sp| !is_trunk_segment(&sp.segment))
+                .cloned()
+                .collect(),
+            without_upper_body(landmarks),
+        )
+    };
+    let (specs, landmarks) = (specs.as_slice(), &landmarks);
     let frames = s.registration.frames(table.n_frames);
     let mut anthro = anthro.clone();
     anthro.mass_fractions = s.mass_convention.fractions();
@@ -113,7 +134,7 @@ pub fn reference_kinematics(
         .into_iter()
         .filter(|m| specs.iter().any(|x| x.name == m.name))
         .collect();
-    let locked = locked_coords(&model, &markers, s.lock_lumbar);
+    let locked = locked_coords(&model, trunk);
     let (mut q, mut iters) = ik_frames(&model, &markers, table, &locked, &s.solver);
     let calib: Vec<Vector3<f64>> = markers.iter().map(|m| m.local).collect();
     for _ in 0..s.offset_iterations {
@@ -121,6 +142,17 @@ pub fn reference_kinematics(
         (q, iters) = ik_frames(&model, &markers, table, &locked, &s.solver);
     }
     let (res, rms) = residuals(&model, &markers, table, &q);
+    let trunk_pitch_rad = if trunk == crate::model::trunk::TrunkSource::Upright {
+        crate::model::trunk::apply_upright(
+            &model,
+            &mut q,
+            rate_hz,
+            s.trunk_smoothing_s,
+            s.trunk_pitch,
+        )?
+    } else {
+        0.0
+    };
     let q_filtered = filter_coords(&q, s.filter_cutoff_hz, rate_hz)?;
     let poses = q
         .iter()
@@ -139,7 +171,8 @@ pub fn reference_kinematics(
         residuals: res,
         rms,
         iterations: iters,
-        hat_rigid: locked.iter().any(|&l| l),
+        trunk,
+        trunk_pitch_rad,
         markers,
     };
     Ok(Reference {
@@ -152,6 +185,27 @@ pub fn reference_kinematics(
         landmarks: landmarks.clone(),
         upper_markers: Vec::new(),
     })
+}
+
+/// Whether a marker-set segment name is the trunk (the HAT).
+fn is_trunk_segment(segment: &str) -> bool {
+    segment == HAT || segment == "hat"
+}
+
+/// Landmarks without the upper body (trunk, head, arms).
+fn without_upper_body(l: &Landmarks) -> Landmarks {
+    Landmarks {
+        c7: None,
+        clav: None,
+        t10: None,
+        strn: None,
+        head: Vec::new(),
+        shoulder: None,
+        elbow: None,
+        wrist: None,
+        finger: None,
+        ..l.clone()
+    }
 }
 
 /// Marker specs from a [`crate::trial::MarkerSet`] (segment and foot flag per marker).

@@ -30,6 +30,11 @@ impl Default for SolverSettings {
     }
 }
 
+/// Default half-width of the upright trunk model's smoothing, s: the tricube kernel's
+/// response is below 1.5 % at stride frequencies 0.8–1.25 Hz and below 0.1 % at step
+/// frequency ([`crate::model::trunk`]).
+pub const TRUNK_SMOOTHING_S: f64 = 2.0;
+
 /// IK settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -48,9 +53,13 @@ pub struct IkSettings {
     pub max_offset_change: f64,
     /// Low-pass cutoff for the filtered coordinates, Hz.
     pub filter_cutoff_hz: f64,
-    /// Lock the lumbar joint (HAT rigid on the pelvis). `None` = lock iff no marker is on the
-    /// torso.
-    pub lock_lumbar: Option<bool>,
+    /// How the HAT moves relative to the pelvis: `auto` (default) = the trunk markers when
+    /// the marker set has any, else the `upright` trunk model ([`crate::model::trunk`]).
+    pub trunk: crate::model::trunk::TrunkModel,
+    /// Half-width of the `upright` trunk model's smoothing of the pelvis orientation, s.
+    pub trunk_smoothing_s: f64,
+    /// Pitch of the `upright` trunk: `balanced_over_hips` (default) or `pelvis_mean`.
+    pub trunk_pitch: crate::model::trunk::TrunkPitch,
     /// Place the HAT's head, thorax and arm segments (Dumas 2007) by the upper-body markers
     /// at the calibration frames when the trial has them (C7 and CLAV at least); else, or
     /// when false, the neutral default HAT.
@@ -74,7 +83,9 @@ impl Default for IkSettings {
             offset_iterations: 0,
             max_offset_change: 0.03,
             filter_cutoff_hz: 5.0,
-            lock_lumbar: None,
+            trunk: crate::model::trunk::TrunkModel::Auto,
+            trunk_smoothing_s: TRUNK_SMOOTHING_S,
+            trunk_pitch: crate::model::trunk::TrunkPitch::BalancedOverHips,
             hat_from_markers: true,
             mass_convention: crate::model::bsip::MassConvention::Dumas2007,
         }
@@ -102,6 +113,9 @@ impl IkSettings {
         }
         if self.filter_cutoff_hz.is_nan() || self.filter_cutoff_hz <= 0.0 {
             return bad("filter_cutoff_hz");
+        }
+        if !(self.trunk_smoothing_s.is_finite() && self.trunk_smoothing_s > 0.0) {
+            return bad("trunk_smoothing_s");
         }
         Ok(())
     }

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::settings::SolverSettings;
 use crate::model::scaling::MarkerTable;
-use crate::model::{Model, ModelError, HAT};
+use crate::model::{Model, ModelError};
 
 /// A marker attached to the model.
 #[derive(Debug, Clone, Serialize)]
@@ -258,8 +258,11 @@ pub struct IkResult {
     pub iterations: Vec<usize>,
     /// Markers as used (after registration and offset optimisation).
     pub markers: Vec<ModelMarker>,
-    /// Whether the lumbar joint was locked (HAT rigid with the pelvis).
-    pub hat_rigid: bool,
+    /// What moved the HAT: trunk markers, or a trunk model.
+    pub trunk: crate::model::trunk::TrunkSource,
+    /// The `upright` trunk's pitch added to the smoothed pelvis orientation, rad (+ =
+    /// backwards); 0 otherwise.
+    pub trunk_pitch_rad: f64,
 }
 
 pub(super) fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
@@ -268,14 +271,10 @@ pub(super) fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
     [t.x, t.y, t.z, r.w, r.i, r.j, r.k]
 }
 
-/// Lumbar lock flags for a marker list.
-pub fn locked_coords(
-    model: &Model,
-    markers: &[ModelMarker],
-    lock_lumbar: Option<bool>,
-) -> Vec<bool> {
-    let torso = model.body_id(HAT).ok();
-    let lock = lock_lumbar.unwrap_or_else(|| !markers.iter().any(|m| Some(m.body) == torso));
+/// Lock flags of the coordinates for the IK: the lumbar coordinates are locked unless the
+/// trunk is measured.
+pub fn locked_coords(model: &Model, trunk: crate::model::trunk::TrunkSource) -> Vec<bool> {
+    let lock = !trunk.is_measured();
     model
         .coords
         .iter()

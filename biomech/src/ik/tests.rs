@@ -301,7 +301,7 @@ mod cases {
             "CoM RMSE {:?}",
             rep.com_rmse_xyz_m
         );
-        assert!(!r.ik.hat_rigid);
+        assert_eq!(r.ik.trunk, crate::model::trunk::TrunkSource::Measured);
         let csv = kinematics_csv(&r.model, &r.ik, true);
         assert!(csv.starts_with("time_s,pelvis_tx_m"));
         assert_eq!(csv.lines().count(), 338);

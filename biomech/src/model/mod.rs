@@ -34,8 +34,8 @@
 //! # HAT
 //! Body `torso` (the HAT; alias `hat` accepted by [`Model::body_id`]), child of `pelvis`, on a 3-DoF lumbar joint at the Rajagopal 2016 back-joint
 //! location `(-0.1007, 0.0815, 0)` m in the pelvis frame (≈ L5/S1), scaled with the pelvis.
-//! With a marker set without trunk markers the IK locks the lumbar coordinates at 0, so the
-//! HAT moves rigidly with the pelvis ([`crate::ik::IkSettings`]).
+//! With a marker set without trunk markers the IK locks the lumbar coordinates, and the
+//! trunk model sets them ([`trunk`]; setting `trunk`, default upright).
 //!
 //! # Mass properties
 //! Dumas, Chèze & Verriest 2007 (`data/bsip/dumas2007.md`), see [`bsip`].
@@ -46,6 +46,7 @@
 
 pub mod bsip;
 pub mod scaling;
+pub mod trunk;
 pub mod xml;
 
 pub use xml::{MuscleDef, PathElement, RawCoupling, Tendon};

@@ -170,6 +170,41 @@ pub fn lowpass_series(
     Ok(())
 }
 
+/// Local linear regression smoother (LOESS of degree 1 with the tricube kernel): at each
+/// sample the value of the weighted least-squares line through the samples within
+/// `half_width` samples, weighted `(1 − (d/h)³)³` with `h = half_width + 1`. Unlike a
+/// recursive filter it needs no padding: near the ends the line extrapolates the local
+/// trend, and a linear signal passes unchanged. A `half_width` far beyond the series
+/// length gives (nearly equal weights) the global least-squares line.
+pub fn local_linear(x: &[f64], half_width: usize) -> Vec<f64> {
+    let n = x.len();
+    let h = (half_width + 1) as f64;
+    (0..n)
+        .map(|i| {
+            let a = i.saturating_sub(half_width);
+            let b = (i + half_width + 1).min(n);
+            let (mut sw, mut st, mut stt, mut sx, mut stx) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for (j, &v) in x.iter().enumerate().take(b).skip(a) {
+                let d = j as f64 - i as f64;
+                let u = (d.abs() / h).min(1.0);
+                let w = (1.0 - u * u * u).powi(3);
+                sw += w;
+                st += w * d;
+                stt += w * d * d;
+                sx += w * v;
+                stx += w * d * v;
+            }
+            // Value at d = 0 of the weighted line: (sx·stt − st·stx) / (sw·stt − st²).
+            let det = sw * stt - st * st;
+            if det.abs() <= 1e-12 * sw * stt.max(1.0) {
+                sx / sw
+            } else {
+                (sx * stt - st * stx) / det
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -197,6 +232,38 @@ mod tests {
         let a = (xs * cc - xc * sc) / det;
         let b = (xc * ss - xs * sc) / det;
         ((a * a + b * b).sqrt(), b.atan2(a))
+    }
+
+    #[test]
+    fn local_linear_keeps_lines_and_damps_a_stride() {
+        // A line passes unchanged, to the ends.
+        let line: Vec<f64> = (0..300).map(|i| 0.3 + 0.01 * i as f64).collect();
+        for (a, b) in local_linear(&line, 80).iter().zip(&line) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        // A 0.9 Hz oscillation (a stride, at 100 Hz) on a line, half-width 2 s: the
+        // interior keeps under 3 % of the oscillation (the kernel's response there is
+        // 0.014: Σ w cos(2πfd) / Σ w).
+        let fs = 100.0;
+        let line: Vec<f64> = (0..800).map(|i| 0.3 + 0.001 * i as f64).collect();
+        let x: Vec<f64> = line
+            .iter()
+            .zip(sine(0.9, fs, 800, 0.4))
+            .map(|(l, s)| l + s)
+            .collect();
+        let y = local_linear(&x, 200);
+        let worst = y[200..600]
+            .iter()
+            .zip(&line[200..600])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.03, "residual oscillation {worst}");
+        // Half-width far beyond the series: the weights are all ≈ 1, the global
+        // least-squares line, here through (0,0), (1,1), (2,0), (3,1): y = 0.2 + 0.2 t.
+        let g = local_linear(&[0.0, 1.0, 0.0, 1.0], 10_000);
+        for (t, v) in g.iter().enumerate() {
+            assert!((v - (0.2 + 0.2 * t as f64)).abs() < 1e-9, "{t}: {v}");
+        }
     }
 
     #[test]

@@ -1,0 +1,207 @@
+//! Diagnostic: which part of the modelled trunk costs the prediction (motion or inertia).
+use i2s_biomech::assemble::{AssembleSettings, TrialData};
+use i2s_biomech::dynamics::{validate, DynamicsSettings, FrictionModel};
+use i2s_biomech::ik::filter_coords;
+use i2s_biomech::model::trunk::{self, TrunkModel, TrunkPitch};
+use i2s_biomech::trial::MarkerSet;
+
+fn main() {
+    let path = std::env::args()
+        .nth(1)
+        .unwrap_or("data/gait/overground_pig_fullbody.c3d".into());
+    let bytes = std::fs::read(&path).unwrap();
+    let any = path.contains("GaitNormal");
+    let build = |set: &str, t: TrunkModel| {
+        let mut s = AssembleSettings::default();
+        s.arm_swing = false;
+        s.body_mass_from_plates = true;
+        s.ik.trunk = t;
+        if any {
+            s.trial.plate.lowpass_hz = 12.0;
+        }
+        let (m, h) = if any {
+            (Some(62.0), Some(1.73))
+        } else {
+            (None, None)
+        };
+        TrialData::build(&bytes, &path, &MarkerSet::builtin(set).unwrap(), &s, m, h).unwrap()
+    };
+    let full = build("plug_in_gait_full_body", TrunkModel::Auto);
+    let low = build("plug_in_gait_lower_body", TrunkModel::Auto);
+    let mut ds = DynamicsSettings::default();
+    ds.recruit.friction_model = FrictionModel::Actuators;
+    let rate = full.trial.marker_rate_hz;
+    let hat = full.reference.model.body_id("torso").unwrap();
+    let run = |name: &str, d: &TrialData, q: &[Vec<f64>]| {
+        let r = d.solve(q, &ds).unwrap();
+        let t = validate::compare(&r, [&d.measured[0], &d.measured[1]]);
+        let m = t.mean.unwrap();
+        let w = validate::compare_whole_body(&r, &d.whole_body).unwrap();
+        println!(
+            "{name:34} r {:6.3?} whole {:6.3?} resid {}",
+            m.r, w.r, r.frames_with_residuals
+        );
+        if std::env::var("DETAIL").is_ok() {
+            let mut fm = [0.0f64; 6];
+            let mut st = std::collections::BTreeMap::new();
+            let mut lt = [0.0f64; 3];
+            for f in &r.frames {
+                for i in 0..3 {
+                    fm[i] = fm[i].max(f.residual_force_n[i].abs());
+                    fm[3 + i] = fm[3 + i].max(f.residual_moment_nm[i].abs());
+                    lt[i] = lt[i].max(f.lumbar_torque_nm[i].abs());
+                }
+                *st.entry(format!("{:?}", f.solver.first_status))
+                    .or_insert(0) += 1;
+            }
+            println!(
+                "   max residual F/M {:5.1?} first status {:?} max lumbar torque {:5.1?}",
+                fm, st, lt
+            );
+        }
+    };
+    run("full measured", &full, &full.reference.ik.q_filtered);
+    run("lower upright", &low, &low.reference.ik.q_filtered);
+    // full inertia, lumbar by the model (from the full IK's pelvis)
+    for (pitch, hw) in [
+        (TrunkPitch::BalancedOverHips, 1.5),
+        (TrunkPitch::PelvisMean, 1.5),
+        (TrunkPitch::BalancedOverHips, 1000.0),
+        (TrunkPitch::PelvisMean, 1000.0),
+        (TrunkPitch::BalancedOverHips, 3.0),
+        (TrunkPitch::BalancedOverHips, 0.5),
+    ] {
+        let mut q = full.reference.ik.q.clone();
+        let d = trunk::apply_upright(&full.reference.model, &mut q, rate, hw, pitch).unwrap();
+        let mut ql = low.reference.ik.q.clone();
+        trunk::apply_upright(&low.reference.model, &mut ql, rate, hw, pitch).unwrap();
+        let qf = filter_coords(&ql, 5.0, rate).unwrap();
+        run(&format!("lower upright {pitch:?} hw {hw}"), &low, &qf);
+        let qf = filter_coords(&q, 5.0, rate).unwrap();
+        run(
+            &format!("full inertia + upright {pitch:?} {:.1}°", d.to_degrees()),
+            &full,
+            &qf,
+        );
+    }
+    // measured lumbar, but the neutral HAT inertia
+    let mut f2 = build("plug_in_gait_full_body", TrunkModel::Auto);
+    f2.dynamics_model.inertia[hat] = low.dynamics_model.inertia[hat];
+    run(
+        "measured motion + neutral HAT",
+        &f2,
+        &full.reference.ik.q_filtered,
+    );
+    // lower, rigid lumbar
+    let mut q = low.reference.ik.q_filtered.clone();
+    let k: Vec<usize> = ["lumbar_extension", "lumbar_bending", "lumbar_rotation"]
+        .iter()
+        .map(|n| low.reference.model.coord_id(n).unwrap())
+        .collect();
+    for f in &mut q {
+        for &i in &k {
+            f[i] = 0.0;
+        }
+    }
+    run("lower rigid", &low, &q);
+    // lower: only the mean pitch of the measured trunk, modelled counter-rotation
+    let mean_ext: f64 = full
+        .reference
+        .ik
+        .q_filtered
+        .iter()
+        .map(|f| f[k[0]])
+        .sum::<f64>()
+        / q.len() as f64;
+    let mut q = low.reference.ik.q_filtered.clone();
+    for (f, m) in q.iter_mut().zip(&full.reference.ik.q_filtered) {
+        f[k[0]] = m[k[0]];
+        let _ = mean_ext;
+    }
+    run("lower upright, measured extension", &low, &q);
+    let mut q = low.reference.ik.q_filtered.clone();
+    for (f, m) in q.iter_mut().zip(&full.reference.ik.q_filtered) {
+        f[k[1]] = m[k[1]];
+        f[k[2]] = m[k[2]];
+    }
+    run("lower upright, measured bend+rot", &low, &q);
+    for (lab, idx) in [("bend", 1usize), ("rot", 2usize)] {
+        let mut q = low.reference.ik.q_filtered.clone();
+        for (f, m) in q.iter_mut().zip(&full.reference.ik.q_filtered) {
+            f[k[idx]] = m[k[idx]];
+        }
+        run(&format!("lower upright, measured {lab}"), &low, &q);
+    }
+    {
+        let mean = |q: &[Vec<f64>], i: usize| q.iter().map(|f| f[i]).sum::<f64>() / q.len() as f64;
+        let mf = mean(&full.reference.ik.q_filtered, k[1]);
+        let ml = mean(&low.reference.ik.q_filtered, k[1]);
+        let mut q = low.reference.ik.q_filtered.clone();
+        for (f, m) in q.iter_mut().zip(&full.reference.ik.q_filtered) {
+            f[k[1]] = m[k[1]] - mf + ml;
+        }
+        run("lower, measured bend shape, model mean", &low, &q);
+        let mut q = low.reference.ik.q_filtered.clone();
+        for f in q.iter_mut() {
+            f[k[1]] += mf - ml;
+        }
+        run(
+            &format!(
+                "lower, model bend + measured mean {:.2}",
+                (mf - ml).to_degrees()
+            ),
+            &low,
+            &q,
+        );
+        let mut q = low.reference.ik.q_filtered.clone();
+        for f in q.iter_mut() {
+            f[k[1]] -= mf - ml;
+        }
+        run("lower, model bend - measured mean", &low, &q);
+    }
+    {
+        let pl = low.reference.model.coord_id("pelvis_list").unwrap();
+        let mut out = String::from("frame,list_full,bend_full,list_low,bend_low\n");
+        for (f, (a, b)) in full
+            .reference
+            .ik
+            .q_filtered
+            .iter()
+            .zip(&low.reference.ik.q_filtered)
+            .enumerate()
+        {
+            out += &format!(
+                "{f},{:.3},{:.3},{:.3},{:.3}\n",
+                a[pl].to_degrees(),
+                a[k[1]].to_degrees(),
+                b[pl].to_degrees(),
+                b[k[1]].to_degrees()
+            );
+        }
+        std::fs::write("/tmp/lb/bend.csv", out).unwrap();
+    }
+    // pure counter-rotation with gains
+    for g in [0.8, 0.9, 1.0] {
+        let mut q = low.reference.ik.q_filtered.clone();
+        let pl = [
+            low.reference.model.coord_id("pelvis_tilt").unwrap(),
+            low.reference.model.coord_id("pelvis_list").unwrap(),
+            low.reference.model.coord_id("pelvis_rotation").unwrap(),
+        ];
+        let mean = |i: usize| q.iter().map(|f| f[i]).sum::<f64>() / q.len() as f64;
+        let (ml, mr) = (mean(pl[1]), mean(pl[2]));
+        for f in q.iter_mut() {
+            f[k[1]] = -g * (f[pl[1]] - ml);
+            f[k[2]] = -g * (f[pl[2]] - mr);
+        }
+        run(
+            &format!("lower, counter-rotating list+rot gain {g}"),
+            &low,
+            &q,
+        );
+    }
+    println!(
+        "HAT inertia full {:?}\nlow {:?}",
+        full.dynamics_model.inertia[hat], low.dynamics_model.inertia[hat]
+    );
+}
