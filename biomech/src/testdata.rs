@@ -91,3 +91,22 @@ pub fn trial() -> &'static Trial {
         .expect("bundled trial loads")
     })
 }
+
+/// A copy of a C3D file's bytes with POINT labels renamed (`map`: old → new; a new
+/// label must fit the file's label width). For tests of other labs' marker names.
+pub fn relabel_points(b: &[u8], map: &[(&str, &str)]) -> Vec<u8> {
+    let mut out = b.to_vec();
+    let data = param_data_offset(b, "POINT", "LABELS");
+    // dims sit right before the data: [width, count]
+    let (width, count) = (b[data - 2] as usize, b[data - 1] as usize);
+    for k in 0..count {
+        let slot = &mut out[data + k * width..data + (k + 1) * width];
+        let label = String::from_utf8_lossy(slot).trim().to_string();
+        if let Some((_, new)) = map.iter().find(|(old, _)| *old == label) {
+            assert!(new.len() <= width, "label {new} longer than {width}");
+            slot.fill(b' ');
+            slot[..new.len()].copy_from_slice(new.as_bytes());
+        }
+    }
+    out
+}

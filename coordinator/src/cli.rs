@@ -163,6 +163,12 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
             kind.missing().unwrap_or("not among the kinds they run")
         )));
     }
+    // Every trial read and its marker set resolved before anything is stored.
+    for note in spec::check_trials(&prepared)
+        .map_err(|e| Error::Spec(format!("{}: {e}", opts.spec.display())))?
+    {
+        eprintln!("{note}");
+    }
     let srv = server::start(&opts.db, &opts.listen, opts.queue.clone()).await?;
     let sub = srv.queue.submit(prepared).await?;
     if sub.created {
@@ -304,6 +310,12 @@ pub async fn submit(spec_path: &Path, url: &str) -> Result<pb::SubmitStudyRespon
              for a worker that declares the kind",
             kind.name()
         );
+    }
+    // Every trial read and its marker set resolved before anything is sent.
+    for note in spec::check_trials(&prepared)
+        .map_err(|e| Error::Spec(format!("{}: {e}", spec_path.display())))?
+    {
+        eprintln!("{note}");
     }
     let mut c = client(url).await?;
     let r = c

@@ -104,9 +104,10 @@ enum Cmd {
     /// the comparisons with the file's own Vicon outputs.
     CheckTrial {
         file: PathBuf,
-        /// Marker set (shipped: plug_in_gait_full_body, plug_in_gait_lower_body,
-        /// cluster_lower_body).
-        #[arg(long, default_value = "plug_in_gait_full_body")]
+        /// Marker set: `auto` (the first shipped set whose required markers the trial
+        /// has), a shipped name (plug_in_gait_full_body, plug_in_gait_lower_body,
+        /// cluster_lower_body) or the path of a marker-set file (.toml).
+        #[arg(long, default_value = "auto")]
         marker_set: String,
         /// Cut the trial to the longest stretch of frames with every required marker
         /// (the pipeline setting `trim_to_markers`).
@@ -344,7 +345,6 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 std::fs::read(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let name = file.display().to_string();
             let settings = i2s_study::settings::PipelineSettings {
-                marker_set: marker_set.clone(),
                 trim_to_markers,
                 ..Default::default()
             };

@@ -63,6 +63,66 @@ fn bad_study_files_are_refused_and_nothing_is_written() {
     }
 }
 
+/// A marker-set file with an unknown segment or a landmark on a missing marker, and a
+/// "trial" that is no C3D, are refused at submission with the file, field and marker
+/// named; nothing is enumerated (no database).
+#[test]
+fn bad_marker_set_files_and_trials_are_refused_at_submission() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("walk.c3d"), b"7 bytes").unwrap();
+    let builtin = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../data/markersets/plug_in_gait_lower_body.toml"),
+    )
+    .unwrap();
+    let study = "name = \"v\"\nseed = 1\nkind = \"validation\"\ntrials = [\"walk.c3d\"]\n\
+                 [pipeline]\nmarker_set = \"lab.toml\"\n";
+    let cases = [
+        (
+            builtin.replace(
+                "LTHI = { segment = \"femur_l\"",
+                "LTHI = { segment = \"thighbone_l\"",
+            ),
+            vec![
+                "study.toml",
+                "pipeline.marker_set",
+                "lab.toml",
+                "markers.LTHI.segment",
+                "thighbone_l",
+            ],
+        ),
+        (
+            builtin.replace("l_knee = \"LKNE\"", "l_knee = \"LKNX\""),
+            vec!["lab.toml", "landmarks.l_knee", "LKNX", "not in [markers]"],
+        ),
+        (
+            builtin.replace("foot = true", "foot = false"),
+            vec!["lab.toml", "no foot marker"],
+        ),
+    ];
+    for (set, needles) in cases {
+        std::fs::write(dir.path().join("lab.toml"), set).unwrap();
+        let (ok, err) = run_with(dir.path(), study);
+        assert!(!ok, "accepted a bad marker-set file");
+        for n in needles {
+            assert!(err.contains(n), "message lacks {n:?}: {err}");
+        }
+        assert!(!dir.path().join("q.db").exists(), "database written");
+    }
+    // A good set file, but the trial is 7 bytes: refused before anything is stored.
+    std::fs::write(
+        dir.path().join("lab.toml"),
+        &builtin.replace("name = \"plug_in_gait_lower_body\"", "name = \"lab\""),
+    )
+    .unwrap();
+    let (ok, err) = run_with(dir.path(), study);
+    assert!(!ok, "accepted a 7-byte trial");
+    for n in ["trials[0]", "walk.c3d", "malformed"] {
+        assert!(err.contains(n), "message lacks {n:?}: {err}");
+    }
+    assert!(!dir.path().join("q.db").exists(), "database written");
+}
+
 #[test]
 fn unknown_study_and_missing_database_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();

@@ -36,6 +36,124 @@ pub struct CheckReport {
     /// ([`measured::kinematics_vs_plates`]): how far any prediction from these
     /// kinematics can agree with the plates.
     pub kinematics_vs_plates: Option<i2s_biomech::dynamics::validate::WholeBodyStats>,
+    /// What the trial supports: marker set, trunk, arms, trustworthy metrics.
+    pub supports: Supports,
+}
+
+/// What a trial supports, for the user to judge a study's metrics.
+#[derive(Debug, Clone, Serialize)]
+pub struct Supports {
+    /// The marker set used.
+    pub marker_set: String,
+    /// Chosen by `auto` (else given).
+    pub marker_set_auto: bool,
+    /// What moved the HAT.
+    pub trunk: i2s_biomech::model::trunk::TrunkSource,
+    /// Arms moved by their markers (`[right, left]`), else rigid in the HAT.
+    pub arms_measured: [bool; 2],
+    /// GRF/GRM components whose validation these kinematics support.
+    pub trustworthy: Vec<String>,
+    /// Components to read with care, and why.
+    pub caveats: Vec<String>,
+}
+
+impl Supports {
+    fn of(set: &MarkerSet, auto: bool, ctx: &TrialContext) -> Supports {
+        let trunk = ctx.reference.ik.trunk;
+        let arms_measured = ctx.arms.as_ref().map_or([false; 2], |a| a.sides);
+        let mut trustworthy: Vec<String> = ["fx", "fz", "my"].map(String::from).to_vec();
+        let mut caveats = Vec::new();
+        if trunk.is_measured() {
+            trustworthy.extend(["fy", "mz"].map(String::from));
+        } else {
+            caveats.push(
+                "fy, mx, mz: the trunk is modelled, not measured; its lateral bending \
+                 drives the medio-lateral force and the frontal moment (on the bundled \
+                 walk, lower-body markers give Fy r .46 and Mx r -.26 where the trunk \
+                 markers give .82 and .46): use them only for differences between \
+                 jobs on the same kinematics"
+                    .to_string(),
+            );
+        }
+        if trunk.is_measured() {
+            if arms_measured == [true, true] {
+                trustworthy.push("mx".into());
+            } else {
+                caveats.push(
+                    "mx: the arms are rigid in the HAT (no arm markers, or arm_swing = \
+                     false); their swing shapes the frontal moment (bundled walk: Mx r \
+                     .46 rigid vs .60 with the arms by markers)"
+                        .to_string(),
+                );
+            }
+        }
+        Supports {
+            marker_set: set.name.clone(),
+            marker_set_auto: auto,
+            trunk,
+            arms_measured,
+            trustworthy,
+            caveats,
+        }
+    }
+
+    fn to_text(&self) -> String {
+        let mut s = format!(
+            "what this trial supports:\n  marker set {}{}\n  {}\n  arms: {}\n  GRF/GRM validation trustworthy for: {}\n",
+            self.marker_set,
+            if self.marker_set_auto {
+                " (chosen by marker_set = auto)"
+            } else {
+                ""
+            },
+            self.trunk.describe(),
+            match self.arms_measured {
+                [true, true] => "both moved by their markers".to_string(),
+                [false, false] => "rigid in the HAT".to_string(),
+                [r, _] => format!(
+                    "{} arm by its markers, the other rigid in the HAT",
+                    if r { "right" } else { "left" }
+                ),
+            },
+            self.trustworthy.join(", ")
+        );
+        for c in &self.caveats {
+            s.push_str(&format!("  careful with {c}\n"));
+        }
+        s
+    }
+}
+
+/// The marker set `choice` names for `bytes`: `auto` (chosen by the trial's markers),
+/// a built-in name, or the path of a marker-set file (read here). Also says whether it
+/// was chosen by `auto`.
+pub fn marker_set_for_check(
+    choice: &str,
+    bytes: &[u8],
+    source: &str,
+    settings: &PipelineSettings,
+) -> Result<(MarkerSet, bool)> {
+    use crate::settings::MarkerSetChoice;
+    match MarkerSetChoice::of(choice)
+        .map_err(|why| Error::setting("--marker-set", format!("{choice:?}"), why))?
+    {
+        MarkerSetChoice::File(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| Error::io(std::path::PathBuf::from(p), e))?;
+            Ok((
+                MarkerSet::from_file_text(&text, p).map_err(i2s_biomech::Error::from)?,
+                false,
+            ))
+        }
+        _ => {
+            let s = PipelineSettings {
+                marker_set: choice.to_string(),
+                ..settings.clone()
+            };
+            let set = crate::context::marker_set_for(bytes, source, &s, &[])?;
+            Ok((set, choice == crate::settings::AUTO))
+        }
+    }
 }
 
 /// Whole-body CoM against a reference CoM series.
@@ -65,12 +183,13 @@ pub fn check_trial(
     mass_kg: Option<f64>,
     height_m: Option<f64>,
 ) -> Result<CheckResult> {
-    let set = MarkerSet::builtin(marker_set)?;
+    let (set, auto) = marker_set_for_check(marker_set, bytes, source, settings)?;
     let settings = &PipelineSettings {
-        marker_set: marker_set.to_string(),
+        marker_set: crate::settings::AUTO.to_string(),
         ..settings.clone()
     };
-    let ctx = TrialContext::build(bytes, source, settings, mass_kg, height_m)?;
+    let ctx = TrialContext::build(bytes, source, &set, settings, mass_kg, height_m)?;
+    let supports = Supports::of(&set, auto, &ctx);
     let moments = ctx.measured_force_moments()?;
     let plate_mass = ctx.plate_mass;
     let kinematics_vs_plates =
@@ -120,6 +239,7 @@ pub fn check_trial(
             com_plug_in_gait,
             plate_mass,
             kinematics_vs_plates,
+            supports,
         },
         trial,
         reference,
@@ -224,6 +344,7 @@ impl CheckResult {
         if !s.ends_with('\n') {
             s.push('\n');
         }
+        s.push_str(&self.report.supports.to_text());
         s
     }
 

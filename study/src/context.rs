@@ -11,7 +11,10 @@ use serde_json::Value;
 use i2s_biomech::assemble::TrialData;
 use i2s_biomech::dynamics::DynamicsResult;
 
-use crate::job::JobInput;
+use i2s_biomech::trial::{MarkerSet, Trial};
+
+use crate::job::{JobInput, LocalInput};
+use crate::settings::MarkerSetChoice;
 use crate::settings::PipelineSettings;
 use crate::{Error, Result};
 
@@ -44,20 +47,21 @@ impl std::ops::Deref for TrialContext {
 }
 
 impl TrialContext {
-    /// Builds the context from a trial file's bytes.
+    /// Builds the context from a trial file's bytes with the marker set `set`
+    /// ([`marker_set_for`]).
     pub fn build(
         bytes: &[u8],
         source: &str,
+        set: &MarkerSet,
         settings: &PipelineSettings,
         mass_kg: Option<f64>,
         height_m: Option<f64>,
     ) -> Result<Self> {
         settings.validate()?;
-        let set = settings.marker_set()?;
         let data = TrialData::build(
             bytes,
             source,
-            &set,
+            set,
             &settings.assemble_settings(),
             mass_kg,
             height_m,
@@ -84,6 +88,42 @@ impl TrialContext {
             })
             .clone()
             .map_err(Error::Job)
+    }
+}
+
+/// The marker set of `settings` for the trial in `bytes`: `auto` reads the trial and
+/// chooses; a stored file is read from the job's inputs (role `marker_set`).
+pub fn marker_set_for(
+    bytes: &[u8],
+    source: &str,
+    settings: &PipelineSettings,
+    inputs: &[LocalInput],
+) -> Result<MarkerSet> {
+    match settings.marker_set_choice()? {
+        MarkerSetChoice::Auto => {
+            let trial = Trial::from_c3d_bytes(bytes, source, &settings.trial_options())
+                .map_err(i2s_biomech::Error::from)?;
+            Ok(MarkerSet::auto(&trial).map_err(i2s_biomech::Error::from)?)
+        }
+        MarkerSetChoice::Builtin(n) => Ok(MarkerSet::builtin(n).map_err(i2s_biomech::Error::from)?),
+        MarkerSetChoice::Stored(sha) => {
+            let input = inputs
+                .iter()
+                .find(|i| i.role == "marker_set" && i.sha256 == sha)
+                .ok_or_else(|| {
+                    Error::input(format!(
+                        "pipeline.marker_set = file:{sha}: the job carries no such marker-set input"
+                    ))
+                })?;
+            let text = std::fs::read_to_string(&input.path)
+                .map_err(|e| Error::io(input.path.clone(), e))?;
+            Ok(MarkerSet::from_file_text(&text, &input.name).map_err(i2s_biomech::Error::from)?)
+        }
+        MarkerSetChoice::File(p) => Err(Error::setting(
+            "pipeline.marker_set",
+            format!("{p:?}"),
+            "a marker-set path is resolved at submission; the stored spec names file:<sha256>",
+        )),
     }
 }
 
@@ -124,7 +164,10 @@ impl ContextCache {
             let bytes = std::fs::read(&input.path)
                 .map_err(|source| Error::io(input.path.clone(), source))?;
             cell.get_or_init(|| {
-                TrialContext::build(&bytes, &input.name, settings, mass, height)
+                marker_set_for(&bytes, &input.name, settings, &job.inputs)
+                    .and_then(|set| {
+                        TrialContext::build(&bytes, &input.name, &set, settings, mass, height)
+                    })
                     .map(Arc::new)
                     .map_err(|e| e.to_string())
             });

@@ -37,12 +37,57 @@ pub enum FootSide {
     Left,
 }
 
+/// `marker_set = "auto"`.
+pub const AUTO: &str = "auto";
+
+/// What a `marker_set` value names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MarkerSetChoice<'a> {
+    /// Chosen by the trial's markers.
+    Auto,
+    /// A shipped set.
+    Builtin(&'a str),
+    /// A marker-set file, as written in the study (before submission).
+    File(&'a str),
+    /// A marker-set file shipped with the study: its SHA-256.
+    Stored(&'a str),
+}
+
+impl<'a> MarkerSetChoice<'a> {
+    /// Parses a `marker_set` value; the error says what is accepted.
+    pub fn of(v: &'a str) -> std::result::Result<Self, String> {
+        let builtin = i2s_biomech::trial::markerset::BUILTIN;
+        if v == AUTO {
+            Ok(MarkerSetChoice::Auto)
+        } else if builtin.contains(&v) {
+            Ok(MarkerSetChoice::Builtin(v))
+        } else if let Some(sha) = v.strip_prefix("file:") {
+            if sha.len() == 64 && sha.bytes().all(|b| b.is_ascii_hexdigit()) {
+                Ok(MarkerSetChoice::Stored(sha))
+            } else {
+                Err("`file:` must be followed by a SHA-256 (64 hex digits)".into())
+            }
+        } else if v.ends_with(".toml") {
+            Ok(MarkerSetChoice::File(v))
+        } else {
+            Err(format!(
+                "not a marker set: use \"auto\", a built-in name ({}) or the path of a \
+                 marker-set file ending in .toml",
+                builtin.join(", ")
+            ))
+        }
+    }
+}
+
 /// Settings of the numeric pipeline (one per study).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineSettings {
-    /// Marker set used for the reference kinematics (a shipped name such as
-    /// `plug_in_gait_full_body`, `plug_in_gait_lower_body`).
+    /// Marker set of the reference kinematics: `auto` (default: the first built-in set
+    /// whose required markers the trial has, full body before lower body), a shipped name
+    /// (`plug_in_gait_full_body`, `plug_in_gait_lower_body`, `cluster_lower_body`), or
+    /// the path of a marker-set file (`.toml`, relative to the study file), which is
+    /// shipped with the study like its trials (stored as `file:<sha256>`).
     pub marker_set: String,
     /// Longest marker gap, in frames, filled by splines; longer gaps in a required
     /// marker are an error.
@@ -143,7 +188,7 @@ pub struct PipelineSettings {
 impl Default for PipelineSettings {
     fn default() -> Self {
         PipelineSettings {
-            marker_set: "plug_in_gait_full_body".into(),
+            marker_set: AUTO.into(),
             max_gap_frames: 10,
             filter_cutoff_hz: 5.0,
             plate_threshold_n: 20.0,
@@ -191,14 +236,11 @@ impl PipelineSettings {
                 "must name a marker set",
             ));
         }
-        if !i2s_biomech::trial::markerset::BUILTIN.contains(&self.marker_set.as_str()) {
+        if let Err(why) = MarkerSetChoice::of(&self.marker_set) {
             return Err(Error::setting(
                 &f("marker_set"),
                 format!("{:?}", self.marker_set),
-                format!(
-                    "no built-in marker set of that name (have: {})",
-                    i2s_biomech::trial::markerset::BUILTIN.join(", ")
-                ),
+                why,
             ));
         }
         positive(&f("filter_cutoff_hz"), self.filter_cutoff_hz)?;
@@ -258,9 +300,47 @@ impl PipelineSettings {
 }
 
 impl PipelineSettings {
-    /// The marker set named by `marker_set`.
-    pub fn marker_set(&self) -> Result<MarkerSet> {
-        Ok(MarkerSet::builtin(&self.marker_set)?)
+    /// How `marker_set` names the set.
+    pub fn marker_set_choice(&self) -> Result<MarkerSetChoice<'_>> {
+        MarkerSetChoice::of(&self.marker_set).map_err(|why| {
+            Error::setting("pipeline.marker_set", format!("{:?}", self.marker_set), why)
+        })
+    }
+
+    /// The marker set for a trial: `auto` chooses by the trial's markers; a stored file
+    /// (`file:<sha256>`) is read through `stored`, which maps the hash to the file's
+    /// text. A set that the trial does not fit is an error naming the trial, the set
+    /// and the missing markers.
+    pub fn resolve_marker_set(
+        &self,
+        trial: &i2s_biomech::trial::Trial,
+        stored: &dyn Fn(&str) -> Result<(String, String)>,
+    ) -> Result<MarkerSet> {
+        let set = match self.marker_set_choice()? {
+            MarkerSetChoice::Auto => return Ok(MarkerSet::auto(trial)?),
+            MarkerSetChoice::Builtin(n) => MarkerSet::builtin(n)?,
+            MarkerSetChoice::Stored(sha) => {
+                let (name, text) = stored(sha)?;
+                MarkerSet::from_file_text(&text, &name)?
+            }
+            MarkerSetChoice::File(p) => {
+                return Err(Error::setting(
+                    "pipeline.marker_set",
+                    format!("{p:?}"),
+                    "a marker-set file must be read with its study (spec::prepare)",
+                ))
+            }
+        };
+        let missing = set.missing_in(trial);
+        if !missing.is_empty() {
+            return Err(Error::input(format!(
+                "{}: lacks markers of marker set {}: {}",
+                trial.source,
+                set.name,
+                missing.join(", ")
+            )));
+        }
+        Ok(set)
     }
 
     /// Trial reading options (subject overrides are passed separately).

@@ -187,6 +187,15 @@ pub fn read_study_file(path: &Path) -> Result<(String, BTreeMap<String, Vec<u8>>
                 .enumerate()
                 .map(|(i, p)| (format!("model_files[{i}]"), p)),
         );
+    let marker_set_file = match spec.pipeline.marker_set_choice()? {
+        crate::settings::MarkerSetChoice::File(p) => Some(std::path::PathBuf::from(p)),
+        _ => None,
+    };
+    let named = named.chain(
+        marker_set_file
+            .as_ref()
+            .map(|p| ("pipeline.marker_set".to_string(), p)),
+    );
     for (field, p) in named {
         let resolved = if p.is_absolute() {
             p.clone()
@@ -250,10 +259,56 @@ pub fn prepare(
         .enumerate()
         .map(|(i, p)| add("model", format!("model_files[{i}]"), p))
         .collect::<Result<_>>()?;
+    // A marker-set file: checked here (file, field and marker named), shipped as an
+    // input, and named by its hash in the stored spec.
+    let marker_set_sha = match spec.pipeline.marker_set_choice()? {
+        crate::settings::MarkerSetChoice::File(path) => {
+            let p = Path::new(path);
+            let v = add("marker_set", "pipeline.marker_set".into(), p)?;
+            let content = &contents[&p.display().to_string()];
+            let text = std::str::from_utf8(content).map_err(|_| {
+                spec_err(
+                    file,
+                    "pipeline.marker_set",
+                    format!("{path:?}"),
+                    "not UTF-8 text",
+                )
+            })?;
+            i2s_biomech::trial::MarkerSet::from_file_text(text, path)
+                .map_err(|e| Error::Spec(format!("{file}: field `pipeline.marker_set`: {e}")))?;
+            v["sha256"].as_str().map(str::to_string)
+        }
+        _ => None,
+    };
+    if let Some(g) = &spec.grid {
+        for (i, a) in g.axis.iter().enumerate() {
+            if a.name != "marker_set" {
+                continue;
+            }
+            for v in a.values.iter().flatten() {
+                if let Some(t) = v.as_str() {
+                    if let Ok(crate::settings::MarkerSetChoice::File(_)) =
+                        crate::settings::MarkerSetChoice::of(t)
+                    {
+                        return Err(spec_err(
+                            file,
+                            &format!("grid.axis[{i}] (marker_set).values"),
+                            format!("{t:?}"),
+                            "a marker-set file goes in [pipeline] marker_set; grid values \
+                             name built-in sets or auto",
+                        ));
+                    }
+                }
+            }
+        }
+    }
     let mut normalized =
         serde_json::to_value(&spec).map_err(|e| Error::Spec(format!("{file}: {e}")))?;
     normalized["trials"] = Value::Array(trials);
     normalized["model_files"] = Value::Array(models);
+    if let Some(sha) = marker_set_sha {
+        normalized["pipeline"]["marker_set"] = Value::String(format!("file:{sha}"));
+    }
     let canonical = canonical_json(&normalized);
     let hash = sha256_hex(canonical.as_bytes());
     let job_count = job_count(&spec);
@@ -265,6 +320,84 @@ pub fn prepare(
         inputs,
         job_count,
     })
+}
+
+/// The submission check (`submit` and `run`, before anything is stored): reads every
+/// trial's C3D and resolves its marker set — the `[pipeline]` one and each value of a
+/// `marker_set` grid axis. A corrupt file, or a trial without the required markers of
+/// its set, is refused with the file named (for `auto`: each built-in set and what the
+/// trial misses of it). Returns one line per trial and set: which set it uses.
+pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
+    let settings = &p.spec.pipeline;
+    let mut choices = Vec::new();
+    if let Some(g) = &p.spec.grid {
+        for a in g.axis.iter().filter(|a| a.name == "marker_set") {
+            for v in a.values.iter().flatten() {
+                if let Some(t) = v.as_str() {
+                    if !choices.iter().any(|c| c == t) {
+                        choices.push(t.to_string());
+                    }
+                }
+            }
+        }
+    }
+    if choices.is_empty() {
+        choices.push(settings.marker_set.clone());
+    }
+    let set_file = p.inputs.iter().find(|i| i.role == "marker_set");
+    let mut notes = Vec::new();
+    for (k, (blob, path)) in p
+        .inputs
+        .iter()
+        .filter(|i| i.role == "trial")
+        .zip(&p.spec.trials)
+        .enumerate()
+    {
+        let source = path.display().to_string();
+        let trial = i2s_biomech::trial::Trial::from_c3d_bytes(
+            &blob.content,
+            &source,
+            &settings.trial_options(),
+        )
+        .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?;
+        for choice in &choices {
+            let s = crate::settings::PipelineSettings {
+                marker_set: choice.clone(),
+                ..settings.clone()
+            };
+            let set = match (s.marker_set_choice()?, set_file) {
+                (crate::settings::MarkerSetChoice::File(path), Some(f)) => {
+                    let text = String::from_utf8_lossy(&f.content);
+                    let set = i2s_biomech::trial::MarkerSet::from_file_text(&text, path)
+                        .map_err(i2s_biomech::Error::from)?;
+                    let missing = set.missing_in(&trial);
+                    if !missing.is_empty() {
+                        return Err(Error::Spec(format!(
+                            "trials[{k}]: {source}: lacks markers of marker set {} ({path}): {}",
+                            set.name,
+                            missing.join(", ")
+                        )));
+                    }
+                    set
+                }
+                _ => s
+                    .resolve_marker_set(&trial, &|sha| {
+                        Err(Error::input(format!("marker-set file:{sha} not supplied")))
+                    })
+                    .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?,
+            };
+            notes.push(format!(
+                "{source}: marker set {}{}",
+                set.name,
+                if choice == crate::settings::AUTO {
+                    " (chosen by marker_set = auto)"
+                } else {
+                    ""
+                }
+            ));
+        }
+    }
+    Ok(notes)
 }
 
 /// JSON with object keys sorted (serde_json's default map is ordered by key).

@@ -8,6 +8,9 @@ use std::time::{Duration, Instant};
 use i2s_coordinator::queue::{self, CompletionOutcome, StoredResult};
 use i2s_tests::*;
 
+/// The bundled walk: the trial `cli::submit` checks.
+const BUNDLED_TRIAL: &[u8] = include_bytes!("../../data/gait/overground_pig_fullbody.c3d");
+
 /// Must show 2: a worker process killed mid-job; its leases expire and run elsewhere;
 /// no job has two accepted results; a late completion of the dead lease is rejected.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -91,7 +94,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
 
 async fn reference_export(spec: &str) -> Vec<(u64, String, JobState, String)> {
     let c = start_cluster(2, 2, Arc::new(TestExecutor::new())).await;
-    c.submit(spec, b"trial").await;
+    c.submit(spec, BUNDLED_TRIAL).await;
     c.wait_finished("kc", Duration::from_secs(120)).await;
     let v = results_view(&c.export("kc").await);
     c.shutdown().await;
@@ -109,7 +112,8 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
     let db = dir.path().join("queue.db");
     let spec_path = dir.path().join("kc.toml");
     std::fs::write(&spec_path, &spec).unwrap();
-    std::fs::write(dir.path().join("trial.bin"), b"trial").unwrap();
+    // `submit` reads the trial (a real C3D) and resolves its marker set first.
+    std::fs::write(dir.path().join("trial.bin"), BUNDLED_TRIAL).unwrap();
     let port = free_port();
     let url = format!("http://127.0.0.1:{port}");
     let serve = || {

@@ -18,7 +18,7 @@
 //! l_asis = "LASI"   # ... r_asis, l_psis, r_psis, sacrum, l_knee, ..., r_toe
 //! ```
 
-use std::collections::BTreeMap;
+use indexmap::IndexMap;
 
 use serde::{Deserialize, Serialize};
 
@@ -135,8 +135,9 @@ pub struct MarkerSet {
     /// At least one of these groups must be fully present in a trial.
     #[serde(default)]
     pub require_any: Vec<Vec<String>>,
-    /// Markers by name.
-    pub markers: BTreeMap<String, MarkerDef>,
+    /// Markers by name, in the file's order (which is the IK's order: two sets that
+    /// differ only in labels give the same arithmetic).
+    pub markers: IndexMap<String, MarkerDef>,
     /// Landmarks.
     pub landmarks: Landmarks,
 }
@@ -162,6 +163,74 @@ impl MarkerSet {
         })?;
         set.validate(name)?;
         Ok(set)
+    }
+
+    /// A marker-set file in the built-in format (a user's set): the set's name is the
+    /// file's `name`; errors name the file, the field and the marker.
+    pub fn from_file_text(text: &str, file: &str) -> Result<MarkerSet, TrialError> {
+        #[derive(Deserialize)]
+        struct NameOnly {
+            name: Option<String>,
+        }
+        let name = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| toml::Value::Table(t).try_into::<NameOnly>().ok())
+            .and_then(|n| n.name)
+            .unwrap_or_default();
+        MarkerSet::from_toml_str(text, &name).map_err(|e| match e {
+            TrialError::MarkerSet { field, message, .. } => TrialError::MarkerSet {
+                name: file.to_string(),
+                field,
+                message,
+            },
+            other => other,
+        })
+    }
+
+    /// What `trial` lacks of this set: each required marker absent from its markers
+    /// (virtual points and model outputs never count), and each `require_any` list of
+    /// which no group is complete (as `one of [A B | C]`). Empty if the trial fits.
+    pub fn missing_in(&self, trial: &super::Trial) -> Vec<String> {
+        let mut out: Vec<String> = self
+            .required()
+            .into_iter()
+            .filter(|m| trial.marker(m).is_none())
+            .map(str::to_string)
+            .collect();
+        if !self.require_any.is_empty()
+            && !self
+                .require_any
+                .iter()
+                .any(|g| g.iter().all(|m| trial.marker(m).is_some()))
+        {
+            let groups: Vec<String> = self.require_any.iter().map(|g| g.join(" ")).collect();
+            out.push(format!("one of [{}]", groups.join(" | ")));
+        }
+        out
+    }
+
+    /// The first built-in set ([`BUILTIN`], full body before lower body) whose required
+    /// markers `trial` has. Otherwise an error that lists, per built-in set, the markers
+    /// the trial misses, and says how to write a set file.
+    pub fn auto(trial: &super::Trial) -> Result<MarkerSet, TrialError> {
+        let mut report = Vec::new();
+        for name in BUILTIN {
+            let set = MarkerSet::builtin(name)?;
+            let missing = set.missing_in(trial);
+            if missing.is_empty() {
+                return Ok(set);
+            }
+            report.push(format!("  {name}: misses {}", missing.join(", ")));
+        }
+        Err(TrialError::Data {
+            file: trial.source.clone(),
+            message: format!(
+                "no built-in marker set fits this trial's markers:\n{}\nWrite a marker-set \
+                 file for your labels (the format of data/markersets/*.toml; README \
+                 \"Marker sets\") and name it in marker_set / --marker-set.",
+                report.join("\n")
+            ),
+        })
     }
 
     /// One of the shipped sets ([`BUILTIN`]).
@@ -198,6 +267,21 @@ impl MarkerSet {
         }
         if self.markers.is_empty() {
             return Err(bad("markers".into(), "no markers".into()));
+        }
+        for (side, suffix) in [("right", "_r"), ("left", "_l")] {
+            if !self
+                .markers
+                .values()
+                .any(|d| d.foot && d.segment.ends_with(suffix))
+            {
+                return Err(bad(
+                    "markers".into(),
+                    format!(
+                        "no foot marker on the {side} foot (`foot = true` on a talus{suffix}, \
+                         calcn{suffix} or toes{suffix} marker): the ground contact needs them"
+                    ),
+                ));
+            }
         }
         if !(self.foot_weight.is_finite() && self.foot_weight > 0.0) {
             return Err(bad(
@@ -305,7 +389,7 @@ impl MarkerSet {
         })
     }
 
-    /// Foot markers of one side (segment suffix `_l`/`_r`), sorted by name.
+    /// Foot markers of one side (segment suffix `_l`/`_r`), in the file's order.
     pub fn foot_markers(&self, side: Side) -> Vec<&str> {
         let suffix = match side {
             Side::Left => "_l",
@@ -327,7 +411,7 @@ impl MarkerSet {
             .collect()
     }
 
-    /// Required markers, sorted.
+    /// Required markers, in the file's order.
     pub fn required(&self) -> Vec<&str> {
         self.markers
             .iter()
