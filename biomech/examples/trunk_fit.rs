@@ -1,5 +1,10 @@
 //! Diagnostic: how the measured lumbar angles follow the pelvis (regression on the
 //! pelvis angle's deviation from its mean and its rate).
+#![allow(
+    clippy::field_reassign_with_default,
+    clippy::needless_range_loop,
+    clippy::type_complexity
+)]
 use i2s_biomech::assemble::{AssembleSettings, TrialData};
 use i2s_biomech::trial::MarkerSet;
 use nalgebra::{DMatrix, DVector};

@@ -1,4 +1,9 @@
 //! Diagnostic: which part of the modelled trunk costs the prediction (motion or inertia).
+#![allow(
+    clippy::field_reassign_with_default,
+    clippy::needless_range_loop,
+    clippy::type_complexity
+)]
 use i2s_biomech::assemble::{AssembleSettings, TrialData};
 use i2s_biomech::dynamics::{validate, DynamicsSettings, FrictionModel};
 use i2s_biomech::ik::filter_coords;
@@ -179,6 +184,29 @@ fn main() {
             );
         }
         std::fs::write("/tmp/lb/bend.csv", out).unwrap();
+    }
+    for fc in [0.5f64, 1.0, 1.5, 3.0] {
+        let diff: Vec<f64> = full
+            .reference
+            .ik
+            .q_filtered
+            .iter()
+            .zip(&low.reference.ik.q_filtered)
+            .map(|(a, b)| a[k[1]] - b[k[1]])
+            .collect();
+        let lp = i2s_biomech::numeric::filter::lowpass(&diff, fc, rate).unwrap();
+        let mut q = low.reference.ik.q_filtered.clone();
+        for (f, d) in q.iter_mut().zip(&lp) {
+            f[k[1]] += d;
+        }
+        let sd = (lp.iter().map(|v| v * v).sum::<f64>() / lp.len() as f64)
+            .sqrt()
+            .to_degrees();
+        run(
+            &format!("lower + bend diff lowpassed {fc} Hz (sd {sd:.2}°)"),
+            &low,
+            &q,
+        );
     }
     // pure counter-rotation with gains
     for g in [0.8, 0.9, 1.0] {

@@ -112,7 +112,7 @@ fn bad_marker_set_files_and_trials_are_refused_at_submission() {
     // A good set file, but the trial is 7 bytes: refused before anything is stored.
     std::fs::write(
         dir.path().join("lab.toml"),
-        &builtin.replace("name = \"plug_in_gait_lower_body\"", "name = \"lab\""),
+        builtin.replace("name = \"plug_in_gait_lower_body\"", "name = \"lab\""),
     )
     .unwrap();
     let (ok, err) = run_with(dir.path(), study);

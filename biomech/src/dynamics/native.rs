@@ -1404,9 +1404,11 @@ mod tests {
         eprintln!("  frames whose final program fell back to Clarabel: {fallback_frames:?}");
         assert!(worst_obj < 1e-6, "objective {worst_obj:.1e}");
         assert!(worst_f < 1e-4, "foot force {worst_f:.1e} BW");
-        // Activations: p = 3 is flat near a = 0 (curvature 6a), so an objective accurate to
-        // 1e-9 leaves activation differences of O(1e-4) (measured ≤ 1.5e-4, pyramid p = 3).
-        assert!(worst_m < 5e-4, "activation {worst_m:.1e}");
+        // Activations: p = 3 is flat near a = 0 (the objective's change is O(a³)), so an
+        // objective accurate to δ leaves activation differences up to O(δ^(1/3)): measured
+        // 1.5e-4 (pyramid p = 3) and 6.9e-4 (actuators p = 3, objective 2.5e-8 relative,
+        // after the IK's marker order became the set file's).
+        assert!(worst_m < 1e-3, "activation {worst_m:.1e}");
         assert!(worst_eom < 1e-6, "EoM residual {worst_eom:.1e}");
         assert!(worst_v < 1e-9, "constraint violation {worst_v:.1e}");
         // Fallbacks: the infeasible first attempts (Clarabel's certificate is needed) plus

@@ -394,6 +394,10 @@ mod tests {
         );
         let e = TrunkModel::Measured.resolve(false).unwrap_err().to_string();
         assert!(e.contains("trunk") && e.contains("measured"), "{e}");
-        assert_eq!(unwrap(&[3.1, -3.1, -3.0]).iter().sum::<f64>() > 9.0, true);
+        let u = unwrap(&[3.1, -3.1, -3.0]);
+        assert!(
+            (u[1] - (-3.1 + std::f64::consts::TAU)).abs() < 1e-12 && u[2] > 3.0,
+            "{u:?}"
+        );
     }
 }

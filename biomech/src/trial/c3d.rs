@@ -547,13 +547,8 @@ impl DataLayout {
         if !point_counts.contains(&header_points) {
             point_counts.push(header_points);
         }
-        let channels = count_param(params, "ANALOG", "USED").unwrap_or_else(|| {
-            if header_spf > 0 {
-                header_analog / header_spf
-            } else {
-                0
-            }
-        });
+        let channels = count_param(params, "ANALOG", "USED")
+            .unwrap_or_else(|| header_analog.checked_div(header_spf).unwrap_or(0));
         let mut analog_totals: Vec<usize> = Vec::new();
         if channels == 0 {
             analog_totals.push(0);
