@@ -77,9 +77,10 @@ fn main() {
         (TrunkPitch::BalancedOverHips, 0.5),
     ] {
         let mut q = full.reference.ik.q.clone();
-        let d = trunk::apply_upright(&full.reference.model, &mut q, rate, hw, pitch).unwrap();
+        let d =
+            trunk::apply_upright(&full.reference.model, &mut q, rate, hw, pitch, [1.0; 3]).unwrap();
         let mut ql = low.reference.ik.q.clone();
-        trunk::apply_upright(&low.reference.model, &mut ql, rate, hw, pitch).unwrap();
+        trunk::apply_upright(&low.reference.model, &mut ql, rate, hw, pitch, [1.0; 3]).unwrap();
         let qf = filter_coords(&ql, 5.0, rate).unwrap();
         run(&format!("lower upright {pitch:?} hw {hw}"), &low, &qf);
         let qf = filter_coords(&q, 5.0, rate).unwrap();
@@ -207,6 +208,113 @@ fn main() {
             &low,
             &q,
         );
+    }
+    {
+        let pl = low.reference.model.coord_id("pelvis_list").unwrap();
+        let hp = |x: &[f64], fc: f64| -> Vec<f64> {
+            let l = i2s_biomech::numeric::filter::lowpass(x, fc, rate).unwrap();
+            x.iter().zip(&l).map(|(a, b)| a - b).collect()
+        };
+        let col = |q: &[Vec<f64>], i: usize| -> Vec<f64> { q.iter().map(|f| f[i]).collect() };
+        for fc in [1.5f64, 2.0, 3.0] {
+            let bm = hp(&col(&full.reference.ik.q_filtered, k[1]), fc);
+            let li = hp(&col(&full.reference.ik.q_filtered, pl), fc);
+            let bl = hp(&col(&low.reference.ik.q_filtered, k[1]), fc);
+            let g = bm.iter().zip(&li).map(|(a, b)| a * b).sum::<f64>()
+                / li.iter().map(|b| b * b).sum::<f64>();
+            let sd = |v: &[f64]| {
+                (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64)
+                    .sqrt()
+                    .to_degrees()
+            };
+            println!("fast (> {fc} Hz): measured bend = {g:.2} x list, r {:.2}; sd bend meas {:.2}° model {:.2}° list {:.2}°", i2s_biomech::numeric::stats::pearson(&bm, &li), sd(&bm), sd(&bl), sd(&li));
+            let d: Vec<f64> = col(&full.reference.ik.q_filtered, k[1])
+                .iter()
+                .zip(col(&low.reference.ik.q_filtered, k[1]))
+                .map(|(a, b)| a - b)
+                .collect();
+            let dh = hp(&d, fc);
+            let mut q = low.reference.ik.q_filtered.clone();
+            for (f, x) in q.iter_mut().zip(&dh) {
+                f[k[1]] += x;
+            }
+            run(&format!("lower + bend diff highpassed {fc} Hz"), &low, &q);
+            // model: the trunk follows the pelvis' fast roll: bend fast part = 0
+            let mut q = low.reference.ik.q_filtered.clone();
+            let bfast = hp(&col(&low.reference.ik.q_filtered, k[1]), fc);
+            for (f, x) in q.iter_mut().zip(&bfast) {
+                f[k[1]] -= x;
+            }
+            run(
+                &format!("lower, trunk follows pelvis roll > {fc} Hz"),
+                &low,
+                &q,
+            );
+        }
+    }
+    if std::env::var("BANDS").is_ok() {
+        let pl = [
+            low.reference.model.coord_id("pelvis_tilt").unwrap(),
+            low.reference.model.coord_id("pelvis_list").unwrap(),
+            low.reference.model.coord_id("pelvis_rotation").unwrap(),
+        ];
+        let hp = |x: &[f64], fc: f64| -> Vec<f64> {
+            let l = i2s_biomech::numeric::filter::lowpass(x, fc, rate).unwrap();
+            x.iter().zip(&l).map(|(a, b)| a - b).collect()
+        };
+        for (fc, g) in [
+            (1.5, [0.0, 0.0, 0.0]),
+            (1.5, [0.0, 0.1, 0.0]),
+            (1.5, [0.0, 0.2, 0.0]),
+            (1.5, [0.0, 0.3, 0.0]),
+            (1.5, [0.0, 0.3, 0.2]),
+            (1.5, [0.2, 0.3, 0.2]),
+            (1.0, [0.0, 0.2, 0.0]),
+            (2.0, [0.0, 0.2, 0.0]),
+        ] {
+            let mut q = low.reference.ik.q_filtered.clone();
+            for i in 0..3 {
+                let x: Vec<f64> = low
+                    .reference
+                    .ik
+                    .q_filtered
+                    .iter()
+                    .map(|f| f[pl[i]])
+                    .collect();
+                let h = hp(&x, fc);
+                for (f, v) in q.iter_mut().zip(&h) {
+                    f[k[i]] -= g[i] * v;
+                }
+            }
+            run(&format!("BAND > {fc} Hz extra counter {g:?}"), &low, &q);
+        }
+        return;
+    }
+    if std::env::var("GAINS").is_ok() {
+        for g in [
+            [1.0, 1.0, 1.0],
+            [1.0, 1.15, 1.0],
+            [1.0, 1.3, 1.0],
+            [1.0, 1.45, 1.0],
+            [1.0, 1.3, 1.2],
+            [1.0, 1.3, 0.8],
+            [0.5, 1.3, 1.0],
+            [1.5, 1.3, 1.0],
+        ] {
+            let mut ql = low.reference.ik.q.clone();
+            trunk::apply_upright(
+                &low.reference.model,
+                &mut ql,
+                rate,
+                2.0,
+                TrunkPitch::BalancedOverHips,
+                g,
+            )
+            .unwrap();
+            let qf = filter_coords(&ql, 5.0, rate).unwrap();
+            run(&format!("GAIN tilt/list/rot {g:?}"), &low, &qf);
+        }
+        return;
     }
     // pure counter-rotation with gains
     for g in [0.8, 0.9, 1.0] {

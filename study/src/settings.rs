@@ -183,6 +183,10 @@ pub struct PipelineSettings {
     /// mass over the hip joint centres on average) or `pelvis_mean` (zero lumbar
     /// extension on average).
     pub trunk_pitch: i2s_biomech::model::trunk::TrunkPitch,
+    /// Counter-rotation of the `upright` trunk against the pelvis' oscillation, per
+    /// pelvis angle `[tilt, list, rotation]`: 1 (default) = upright, > 1 = anti-phase
+    /// (the trunk rolls or turns against the pelvis), 0 = with the pelvis; each in [0, 3].
+    pub trunk_counter_rotation: [f64; 3],
 }
 
 impl Default for PipelineSettings {
@@ -221,6 +225,7 @@ impl Default for PipelineSettings {
             trunk: i2s_biomech::model::trunk::TrunkModel::Auto,
             trunk_smoothing_s: i2s_biomech::ik::TRUNK_SMOOTHING_S,
             trunk_pitch: i2s_biomech::model::trunk::TrunkPitch::BalancedOverHips,
+            trunk_counter_rotation: [1.0; 3],
         }
     }
 }
@@ -251,6 +256,17 @@ impl PipelineSettings {
         positive(&f("contact_velocity_limit"), self.contact_velocity_limit)?;
         positive(&f("max_sole_offset_m"), self.max_sole_offset_m)?;
         positive(&f("trunk_smoothing_s"), self.trunk_smoothing_s)?;
+        if let Some(g) = self
+            .trunk_counter_rotation
+            .iter()
+            .find(|g| !(g.is_finite() && (0.0..=3.0).contains(*g)))
+        {
+            return Err(Error::setting(
+                &f("trunk_counter_rotation"),
+                g,
+                "each gain must be a number in [0, 3]",
+            ));
+        }
         if !(self.plate_lowpass_hz.is_finite() && self.plate_lowpass_hz >= 0.0) {
             return Err(Error::setting(
                 &f("plate_lowpass_hz"),
@@ -370,6 +386,7 @@ impl PipelineSettings {
             trunk: self.trunk,
             trunk_smoothing_s: self.trunk_smoothing_s,
             trunk_pitch: self.trunk_pitch,
+            trunk_counter_rotation: self.trunk_counter_rotation,
             ..i2s_biomech::ik::IkSettings::default()
         }
     }

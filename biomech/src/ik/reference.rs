@@ -149,6 +149,7 @@ pub fn reference_kinematics(
             rate_hz,
             s.trunk_smoothing_s,
             s.trunk_pitch,
+            s.trunk_counter_rotation,
         )?
     } else {
         0.0

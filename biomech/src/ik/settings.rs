@@ -60,6 +60,10 @@ pub struct IkSettings {
     pub trunk_smoothing_s: f64,
     /// Pitch of the `upright` trunk: `balanced_over_hips` (default) or `pelvis_mean`.
     pub trunk_pitch: crate::model::trunk::TrunkPitch,
+    /// Counter-rotation of the `upright` trunk against the pelvis' oscillation about its
+    /// smoothed orientation, per pelvis angle (tilt, list, rotation): 1 = upright (the
+    /// trunk cancels it), > 1 = anti-phase, 0 = rigid with the pelvis at those frequencies.
+    pub trunk_counter_rotation: [f64; 3],
     /// Place the HAT's head, thorax and arm segments (Dumas 2007) by the upper-body markers
     /// at the calibration frames when the trial has them (C7 and CLAV at least); else, or
     /// when false, the neutral default HAT.
@@ -86,6 +90,7 @@ impl Default for IkSettings {
             trunk: crate::model::trunk::TrunkModel::Auto,
             trunk_smoothing_s: TRUNK_SMOOTHING_S,
             trunk_pitch: crate::model::trunk::TrunkPitch::BalancedOverHips,
+            trunk_counter_rotation: [1.0; 3],
             hat_from_markers: true,
             mass_convention: crate::model::bsip::MassConvention::Dumas2007,
         }
@@ -116,6 +121,13 @@ impl IkSettings {
         }
         if !(self.trunk_smoothing_s.is_finite() && self.trunk_smoothing_s > 0.0) {
             return bad("trunk_smoothing_s");
+        }
+        if !self
+            .trunk_counter_rotation
+            .iter()
+            .all(|g| g.is_finite() && (0.0..=3.0).contains(g))
+        {
+            return bad("trunk_counter_rotation");
         }
         Ok(())
     }

@@ -145,6 +145,7 @@ pub fn apply_upright(
     rate_hz: f64,
     smoothing_s: f64,
     pitch: TrunkPitch,
+    counter: [f64; 3],
 ) -> Result<f64> {
     if !(smoothing_s.is_finite() && smoothing_s > 0.0) {
         return Err(ModelError::Input(format!(
@@ -197,9 +198,11 @@ pub fn apply_upright(
         .enumerate()
         .map(|(f, frame)| {
             let p = model.forward(frame);
+            // The trunk's lab angles: the smoothed pelvis', minus the counter-rotated
+            // part of the pelvis' oscillation (counter 1 = upright, > 1 = anti-phase).
             let mut sq = frame.clone();
             for (i, &k) in pelvis.iter().enumerate() {
-                sq[k] = smooth[i][f];
+                sq[k] = smooth[i][f] + (1.0 - counter[i]) * (frame[k] - smooth[i][f]);
             }
             let target = model.forward(&sq).body[pelvis_body]
                 .rotation
@@ -332,7 +335,7 @@ mod tests {
                 f
             })
             .collect();
-        let pitch = apply_upright(&m, &mut q, fs, 2.0, TrunkPitch::PelvisMean).unwrap();
+        let pitch = apply_upright(&m, &mut q, fs, 2.0, TrunkPitch::PelvisMean, [1.0; 3]).unwrap();
         assert_eq!(pitch, 0.0);
         let mut worst: f64 = 0.0;
         for (i, f) in q.iter().enumerate().skip(200).take(400) {
@@ -365,7 +368,15 @@ mod tests {
             c.x - mid.x
         };
         let mut q = vec![base.clone(); 50];
-        let d = apply_upright(&m, &mut q, 100.0, 2.0, TrunkPitch::BalancedOverHips).unwrap();
+        let d = apply_upright(
+            &m,
+            &mut q,
+            100.0,
+            2.0,
+            TrunkPitch::BalancedOverHips,
+            [1.0; 3],
+        )
+        .unwrap();
         assert!(offset(&q[25]).abs() < 1e-6, "{}", offset(&q[25]));
         assert!(offset(&base).abs() > 0.02, "{}", offset(&base));
         // The lumbar extension is the pitch found; bending and rotation stay 0.
