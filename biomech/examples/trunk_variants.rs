@@ -21,6 +21,9 @@ fn main() {
         s.arm_swing = false;
         s.body_mass_from_plates = true;
         s.ik.trunk = t;
+        if let Ok(b) = std::env::var("BAND") {
+            s.ik.trunk_balance_band = b.parse().unwrap();
+        }
         if any {
             s.trial.plate.lowpass_hz = 12.0;
         }
@@ -67,6 +70,10 @@ fn main() {
     };
     run("full measured", &full, &full.reference.ik.q_filtered);
     run("lower upright", &low, &low.reference.ik.q_filtered);
+    println!("balance: {:?}", low.trunk_balance);
+    if std::env::var("BAND").is_ok() {
+        return;
+    }
     // full inertia, lumbar by the model (from the full IK's pelvis)
     for (pitch, hw) in [
         (TrunkPitch::BalancedOverHips, 1.5),

@@ -78,6 +78,8 @@ pub struct TrialData {
     pub whole_body: Vec<Option<[f64; 3]>>,
     /// Frames that the plate assignment found clean but the model-based rules dropped.
     pub dropped: DroppedFrames,
+    /// What the balanced trunk did, when the trunk is `balanced`.
+    pub trunk_balance: Option<dynamics::balance::BalanceReport>,
     /// What the force plates weigh, when the trial allows it ([`measured::plate_mass`]).
     pub plate_mass: Option<PlateMass>,
     /// The subject's mass before any `body_mass = "force_plates"` (study, else file), kg.
@@ -96,6 +98,34 @@ impl TrialData {
     ) -> Result<Self> {
         let (mut trial, mut reference) =
             load_reference(bytes, source, set, settings, mass_kg, height_m)?;
+        // The balanced trunk's lateral bending needs the mass model: applied here, before
+        // anything reads the kinematics.
+        let trunk_balance = if reference.ik.trunk == crate::model::trunk::TrunkSource::Balanced {
+            let ik = &mut reference.ik;
+            let r = dynamics::balance::balance_trunk(
+                &reference.model,
+                &mut ik.q_filtered,
+                Some(&mut ik.q),
+                trial.marker_rate_hz,
+                settings.ik.trunk_balance_band,
+            )
+            .map_err(|e| Error::Input(format!("{source}: balanced trunk: {e}")))?;
+            let model = &reference.model;
+            ik.poses =
+                ik.q.iter()
+                    .map(|qf| {
+                        model
+                            .forward(qf)
+                            .body
+                            .iter()
+                            .map(crate::ik::pose7)
+                            .collect()
+                    })
+                    .collect();
+            Some(r)
+        } else {
+            None
+        };
         let gaps = settings.gaps.clone();
         let prepared = trial.prepare_markers(set, &gaps)?;
         let feet = trial.foot_forces(set, &prepared, &FootOptions::default())?;
@@ -150,6 +180,7 @@ impl TrialData {
             .ok_or_else(|| Error::Input(format!("{source}: subject height unknown")))?;
         let subject = SubjectScale::of_model(&reference.model, height);
         Ok(TrialData {
+            trunk_balance,
             dynamics_model,
             arms,
             measured,

@@ -68,10 +68,10 @@ impl Supports {
         } else {
             caveats.push(
                 "fy, mx, mz: the trunk is modelled, not measured; its lateral bending \
-                 drives the medio-lateral force and the frontal moment (on the bundled \
-                 walk, lower-body markers give Fy r .46 and Mx r -.26 where the trunk \
-                 markers give .82 and .46): use them only for differences between \
-                 jobs on the same kinematics"
+                 drives the medio-lateral force and the frontal moment (bundled walk, \
+                 arms rigid: lower-body markers give Fy r .71, Mx .30, Mz .69 where the \
+                 trunk markers give .82, .46, .84): use them for differences between \
+                 jobs on the same kinematics rather than as absolute agreement"
                     .to_string(),
             );
         }

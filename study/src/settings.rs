@@ -173,8 +173,10 @@ pub struct PipelineSettings {
     /// the shoe reaches past the contact grid, m.
     pub sole_plate_margin_m: f64,
     /// How the HAT moves: `auto` (default: the trunk markers when the marker set has
-    /// any, else `upright`), `measured`, `upright` (keeps the pelvis' smoothed
-    /// orientation: upright, facing the heading of travel) or `rigid_with_pelvis`
+    /// any, else `balanced`), `measured`, `upright` (keeps the pelvis' smoothed
+    /// orientation: upright, facing the heading of travel), `balanced` (upright plus the
+    /// lateral bending that keeps the demanded centre of pressure over the stance foot,
+    /// [`i2s_biomech::dynamics::balance`]) or `rigid_with_pelvis`
     /// ([`i2s_biomech::model::trunk`]).
     pub trunk: i2s_biomech::model::trunk::TrunkModel,
     /// Half-width of the `upright` trunk's smoothing of the pelvis orientation, s.
@@ -187,6 +189,9 @@ pub struct PipelineSettings {
     /// pelvis angle `[tilt, list, rotation]`: 1 (default) = upright, > 1 = anti-phase
     /// (the trunk rolls or turns against the pelvis), 0 = with the pelvis; each in [0, 3].
     pub trunk_counter_rotation: [f64; 3],
+    /// `balanced` trunk: keep the demanded centre of pressure within this central
+    /// fraction of the stance foot's medio-lateral extent, in [0, 1].
+    pub trunk_balance_band: f64,
 }
 
 impl Default for PipelineSettings {
@@ -226,6 +231,7 @@ impl Default for PipelineSettings {
             trunk_smoothing_s: i2s_biomech::ik::TRUNK_SMOOTHING_S,
             trunk_pitch: i2s_biomech::model::trunk::TrunkPitch::BalancedOverHips,
             trunk_counter_rotation: [1.0; 3],
+            trunk_balance_band: i2s_biomech::dynamics::balance::BAND,
         }
     }
 }
@@ -256,6 +262,13 @@ impl PipelineSettings {
         positive(&f("contact_velocity_limit"), self.contact_velocity_limit)?;
         positive(&f("max_sole_offset_m"), self.max_sole_offset_m)?;
         positive(&f("trunk_smoothing_s"), self.trunk_smoothing_s)?;
+        if !(0.0..=1.0).contains(&self.trunk_balance_band) {
+            return Err(Error::setting(
+                &f("trunk_balance_band"),
+                self.trunk_balance_band,
+                "must be a number in [0, 1]",
+            ));
+        }
         if let Some(g) = self
             .trunk_counter_rotation
             .iter()
@@ -387,6 +400,7 @@ impl PipelineSettings {
             trunk_smoothing_s: self.trunk_smoothing_s,
             trunk_pitch: self.trunk_pitch,
             trunk_counter_rotation: self.trunk_counter_rotation,
+            trunk_balance_band: self.trunk_balance_band,
             ..i2s_biomech::ik::IkSettings::default()
         }
     }

@@ -48,6 +48,7 @@
 //! z = 0 (the trial's ground-plane correction is applied upstream).
 
 pub mod arms;
+pub mod balance;
 pub mod contact;
 pub mod inverse;
 pub mod linalg;

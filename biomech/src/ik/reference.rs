@@ -142,7 +142,8 @@ pub fn reference_kinematics(
         (q, iters) = ik_frames(&model, &markers, table, &locked, &s.solver);
     }
     let (res, rms) = residuals(&model, &markers, table, &q);
-    let trunk_pitch_rad = if trunk == crate::model::trunk::TrunkSource::Upright {
+    use crate::model::trunk::TrunkSource;
+    let trunk_pitch_rad = if matches!(trunk, TrunkSource::Upright | TrunkSource::Balanced) {
         crate::model::trunk::apply_upright(
             &model,
             &mut q,

@@ -64,6 +64,9 @@ pub struct IkSettings {
     /// smoothed orientation, per pelvis angle (tilt, list, rotation): 1 = upright (the
     /// trunk cancels it), > 1 = anti-phase, 0 = rigid with the pelvis at those frequencies.
     pub trunk_counter_rotation: [f64; 3],
+    /// `balanced` trunk: the demanded CoP is kept within this central fraction of the
+    /// stance foot's medio-lateral extent ([`crate::dynamics::balance`]).
+    pub trunk_balance_band: f64,
     /// Place the HAT's head, thorax and arm segments (Dumas 2007) by the upper-body markers
     /// at the calibration frames when the trial has them (C7 and CLAV at least); else, or
     /// when false, the neutral default HAT.
@@ -91,6 +94,7 @@ impl Default for IkSettings {
             trunk_smoothing_s: TRUNK_SMOOTHING_S,
             trunk_pitch: crate::model::trunk::TrunkPitch::BalancedOverHips,
             trunk_counter_rotation: [1.0; 3],
+            trunk_balance_band: crate::dynamics::balance::BAND,
             hat_from_markers: true,
             mass_convention: crate::model::bsip::MassConvention::Dumas2007,
         }
@@ -128,6 +132,9 @@ impl IkSettings {
             .all(|g| g.is_finite() && (0.0..=3.0).contains(g))
         {
             return bad("trunk_counter_rotation");
+        }
+        if !(0.0..=1.0).contains(&self.trunk_balance_band) {
+            return bad("trunk_balance_band");
         }
         Ok(())
     }

@@ -265,7 +265,7 @@ pub struct IkResult {
     pub trunk_pitch_rad: f64,
 }
 
-pub(super) fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
+pub fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
     let t = h.translation.vector;
     let r = h.rotation;
     [t.x, t.y, t.z, r.w, r.i, r.j, r.k]

@@ -29,6 +29,15 @@
 //!
 //! The lumbar translation is the pelvis' (the joint is a ball joint at L5/S1). Arms
 //! without markers stay in the HAT.
+//!
+//! `upright` alone keeps the sagittal components (Fx, Fz, My) but not the frontal and
+//! transverse ones: what carries those is the trunk's *fast* lateral bending (above
+//! ≈ 1.5 Hz the measured trunk rolls against the pelvis, bending = −1.09 × list on the
+//! bundled walk, −1.33 on the thesis' walk 1), which no smoothing of the pelvis gives
+//! and whose gain differs between subjects. The `balanced` model (the default without
+//! trunk data) adds the lateral bending that keeps the centre of pressure the
+//! kinematics demand over the stance foot ([`crate::dynamics::balance`]): the body's
+//! own balance, from the kinematics and the mass model, without plate data.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -39,7 +48,7 @@ use super::{Model, ModelError, Result, HAT};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum TrunkModel {
-    /// `measured` when the marker set puts markers on the trunk, else `upright`.
+    /// `measured` when the marker set puts markers on the trunk, else `balanced`.
     #[default]
     Auto,
     /// The lumbar joint tracks the trunk markers (an error if there are none).
@@ -49,6 +58,10 @@ pub enum TrunkModel {
     /// The HAT keeps the pelvis' smoothed orientation: upright, facing the heading of
     /// travel (module doc).
     Upright,
+    /// `upright`, plus the lateral bending that keeps the demanded centre of pressure
+    /// over the stance foot ([`crate::dynamics::balance`]; applied when the trial is
+    /// assembled, since it needs the mass model).
+    Balanced,
 }
 
 /// What moved the HAT in a reference or a tracked trial.
@@ -61,6 +74,8 @@ pub enum TrunkSource {
     RigidWithPelvis,
     /// The `upright` trunk model.
     Upright,
+    /// The `balanced` trunk model.
+    Balanced,
 }
 
 impl TrunkSource {
@@ -77,6 +92,10 @@ impl TrunkSource {
             TrunkSource::Upright => {
                 "trunk modelled: upright, facing the heading of travel (no trunk data)"
             }
+            TrunkSource::Balanced => {
+                "trunk modelled: upright, with the lateral bending that balances the body \
+                 over the stance foot (no trunk data)"
+            }
         }
     }
 }
@@ -87,7 +106,8 @@ impl TrunkModel {
     pub fn resolve(self, trunk_data: bool) -> Result<TrunkSource> {
         Ok(match (self, trunk_data) {
             (TrunkModel::Auto | TrunkModel::Measured, true) => TrunkSource::Measured,
-            (TrunkModel::Auto | TrunkModel::Upright, _) => TrunkSource::Upright,
+            (TrunkModel::Auto | TrunkModel::Balanced, _) => TrunkSource::Balanced,
+            (TrunkModel::Upright, _) => TrunkSource::Upright,
             (TrunkModel::RigidWithPelvis, _) => TrunkSource::RigidWithPelvis,
             (TrunkModel::Measured, false) => {
                 return Err(ModelError::Input(
@@ -393,7 +413,11 @@ mod tests {
         );
         assert_eq!(
             TrunkModel::Auto.resolve(false).unwrap(),
-            TrunkSource::Upright
+            TrunkSource::Balanced
+        );
+        assert_eq!(
+            TrunkModel::Balanced.resolve(true).unwrap(),
+            TrunkSource::Balanced
         );
         assert_eq!(
             TrunkModel::Upright.resolve(true).unwrap(),
