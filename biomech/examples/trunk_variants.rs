@@ -21,6 +21,7 @@ fn main() {
         s.arm_swing = false;
         s.body_mass_from_plates = true;
         s.ik.trunk = t;
+        s.ik.trunk_balance_sagittal = std::env::var("SAGITTAL").is_ok();
         if let Ok(b) = std::env::var("BAND") {
             s.ik.trunk_balance_band = b.parse().unwrap();
         }

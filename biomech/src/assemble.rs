@@ -108,6 +108,7 @@ impl TrialData {
                 Some(&mut ik.q),
                 trial.marker_rate_hz,
                 settings.ik.trunk_balance_band,
+                settings.ik.trunk_balance_sagittal,
             )
             .map_err(|e| Error::Input(format!("{source}: balanced trunk: {e}")))?;
             let model = &reference.model;

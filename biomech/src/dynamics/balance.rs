@@ -55,14 +55,22 @@ pub struct BalanceReport {
     pub max_correction_rad: f64,
 }
 
-/// Single-support frames: (frame, ML band [lo, hi], ground height).
+/// A single-support frame: its index, the medio-lateral and anterior bands of the
+/// demanded CoP, and the stance points' mean height.
+struct Stance {
+    frame: usize,
+    bands: [[f64; 2]; 2],
+    z: f64,
+}
+
+/// Single-support frames. `axes` = [medio-lateral, anterior] unit vectors.
 fn stance(
     model: &Model,
     q: &[Vec<f64>],
     rate_hz: f64,
-    ml: &Vector3<f64>,
+    axes: &[Vector3<f64>; 2],
     band: f64,
-) -> Result<Vec<(usize, [f64; 2], f64)>> {
+) -> Result<Vec<Stance>> {
     let settings = ContactSettings::default();
     let set = ContactSet::myoleg(model, settings.points_per_foot)?;
     let sp = TrajectorySpline::new(q, rate_hz);
@@ -77,32 +85,34 @@ fn stance(
         if active.is_empty() || feet.iter().any(|&f| f != feet[0]) {
             continue;
         }
-        let ys: Vec<f64> = active.iter().map(|&i| pts[i].position.dot(ml)).collect();
-        let (lo, hi) = ys
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-                (a.min(y), b.max(y))
-            });
         // Around the points' centroid (where the grid's weight is), `band` of the way
         // to the outermost points on either side.
-        let c = ys.iter().sum::<f64>() / ys.len() as f64;
+        let bands = axes.map(|a| {
+            let ys: Vec<f64> = active.iter().map(|&i| pts[i].position.dot(&a)).collect();
+            let (lo, hi) = ys
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &y| {
+                    (l.min(y), h.max(y))
+                });
+            let c = ys.iter().sum::<f64>() / ys.len() as f64;
+            [c - band * (c - lo), c + band * (hi - c)]
+        });
         let z = active.iter().map(|&i| pts[i].position.z).sum::<f64>() / active.len() as f64;
-        out.push((k, [c - band * (c - lo), c + band * (hi - c)], z));
+        out.push(Stance { frame: k, bands, z });
     }
     Ok(out)
 }
 
-/// Medio-lateral position of the demanded CoP in the frames of `ss`.
-fn demanded_cop_ml(
+/// The demanded CoP (lab) in the frames `(frame, ground height)`.
+fn demanded_cop(
     model: &Model,
     q: &[Vec<f64>],
     rate_hz: f64,
-    ml: &Vector3<f64>,
-    ss: &[(usize, [f64; 2], f64)],
-) -> Vec<f64> {
+    ss: &[(usize, f64)],
+) -> Vec<Vector3<f64>> {
     let sp = TrajectorySpline::new(q, rate_hz);
     ss.iter()
-        .map(|&(k, _, zg)| {
+        .map(|&(k, zg)| {
             let s = sp.state(k);
             let poses = model.forward(&s.q);
             let e = equations_of_motion(model, &poses, &s.q, &s.qd);
@@ -117,12 +127,11 @@ fn demanded_cop_ml(
                 .unwrap_or_else(Vector3::zeros);
             let o = poses.body[0].translation.vector;
             let dz = o.z - zg;
-            let p = Vector3::new(
+            Vector3::new(
                 o.x - (mo.y + dz * f.x) / f.z,
                 o.y - (dz * f.y - mo.x) / f.z,
                 zg,
-            );
-            p.dot(ml)
+            )
         })
         .collect()
 }
@@ -139,14 +148,17 @@ fn bspline(u: f64) -> f64 {
     }
 }
 
-/// Adds the balancing bending correction to `q_filtered` (and the same to `q`, the
-/// unfiltered coordinates, when given). `model` is the dynamics model (its inertias).
+/// Adds the balancing correction to `q_filtered` (and the same to `q`, the unfiltered
+/// coordinates, when given): lateral bending against the medio-lateral CoP and, with
+/// `sagittal`, lumbar extension against the anterior CoP. `model` is the dynamics model
+/// (its inertias).
 pub fn balance_trunk(
     model: &Model,
     q_filtered: &mut [Vec<f64>],
     q: Option<&mut [Vec<f64>]>,
     rate_hz: f64,
     band: f64,
+    sagittal: bool,
 ) -> Result<BalanceReport> {
     if !(0.0..=1.0).contains(&band) {
         return Err(ModelError::Input(format!(
@@ -159,7 +171,14 @@ pub fn balance_trunk(
             "balanced trunk: fewer than 4 frames".into(),
         ));
     }
-    let bend = model.coord_id("lumbar_bending")?;
+    let coords: Vec<usize> = if sagittal {
+        vec![
+            model.coord_id("lumbar_bending")?,
+            model.coord_id("lumbar_extension")?,
+        ]
+    } else {
+        vec![model.coord_id("lumbar_bending")?]
+    };
     let (px, py) = (model.coord_id("pelvis_tx")?, model.coord_id("pelvis_ty")?);
     let d = Vector3::new(
         q_filtered[n - 1][px] - q_filtered[0][px],
@@ -167,8 +186,8 @@ pub fn balance_trunk(
         0.0,
     );
     let prog = d.try_normalize(1e-6).unwrap_or_else(Vector3::x);
-    let ml = Vector3::z().cross(&prog);
-    let ss = stance(model, q_filtered, rate_hz, &ml, band)?;
+    let axes = [Vector3::z().cross(&prog), prog];
+    let ss = stance(model, q_filtered, rate_hz, &axes, band)?;
     if ss.is_empty() {
         return Ok(BalanceReport {
             frames: 0,
@@ -176,46 +195,63 @@ pub fn balance_trunk(
             max_correction_rad: 0.0,
         });
     }
+    let at: Vec<(usize, f64)> = ss.iter().map(|s| (s.frame, s.z)).collect();
+    let na = coords.len();
     let knot = (KNOT_S * rate_hz).round().max(1.0);
     let nb = (n as f64 / knot).ceil() as usize + 3;
     let basis = |j: usize, k: usize| bspline(k as f64 / knot - (j as f64 - 1.0));
-    let q0 = q_filtered.to_vec();
-    let cop0 = demanded_cop_ml(model, &q0, rate_hz, &ml, &ss);
-    let eps = 0.01;
-    let mut jac = DMatrix::zeros(ss.len(), nb);
-    for j in 0..nb {
-        let mut qj = q0.clone();
-        for (k, f) in qj.iter_mut().enumerate() {
-            f[bend] += eps * basis(j, k);
-        }
-        let c = demanded_cop_ml(model, &qj, rate_hz, &ml, &ss);
-        for i in 0..ss.len() {
-            jac[(i, j)] = (c[i] - cop0[i]) / eps;
-        }
-    }
-    let outside = |cop: &[f64]| -> Vec<f64> {
-        cop.iter()
-            .zip(&ss)
-            .map(|(&y, (_, [lo, hi], _))| {
-                if y < *lo {
+    // Residual: the CoP's distance outside its band, per frame and balanced axis.
+    let outside = |cop: &[Vector3<f64>]| -> Vec<f64> {
+        let mut r = Vec::with_capacity(cop.len() * na);
+        for (a, axis) in axes.iter().enumerate().take(na) {
+            for (p, s) in cop.iter().zip(&ss) {
+                let y = p.dot(axis);
+                let [lo, hi] = s.bands[a];
+                r.push(if y < lo {
                     y - lo
-                } else if y > *hi {
+                } else if y > hi {
                     y - hi
                 } else {
                     0.0
+                });
+            }
+        }
+        r
+    };
+    let q0 = q_filtered.to_vec();
+    let cop0 = demanded_cop(model, &q0, rate_hz, &at);
+    let eps = 0.01;
+    let nc = na * nb;
+    let mut jac = DMatrix::zeros(ss.len() * na, nc);
+    for (ci, &coord) in coords.iter().enumerate() {
+        for j in 0..nb {
+            let mut qj = q0.clone();
+            for (k, f) in qj.iter_mut().enumerate() {
+                f[coord] += eps * basis(j, k);
+            }
+            let c = demanded_cop(model, &qj, rate_hz, &at);
+            for a in 0..na {
+                for i in 0..ss.len() {
+                    jac[(a * ss.len() + i, ci * nb + j)] = (c[i] - cop0[i]).dot(&axes[a]) / eps;
                 }
-            })
-            .collect()
-    };
+            }
+        }
+    }
     let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
-    let before = rms(&outside(&cop0));
-    let apply = |c: &DVector<f64>| -> Vec<f64> {
-        (0..n)
-            .map(|k| (0..nb).map(|j| c[j] * basis(j, k)).sum())
-            .collect()
+    let apply = |c: &DVector<f64>, q: &mut [Vec<f64>]| -> f64 {
+        let mut worst: f64 = 0.0;
+        for (k, f) in q.iter_mut().enumerate() {
+            for (ci, &coord) in coords.iter().enumerate() {
+                let v: f64 = (0..nb).map(|j| c[ci * nb + j] * basis(j, k)).sum();
+                f[coord] += v;
+                worst = worst.max(v.abs());
+            }
+        }
+        worst
     };
-    let mut c = DVector::zeros(nb);
     let mut res = outside(&cop0);
+    let before = rms(&res);
+    let mut c = DVector::zeros(nc);
     for _ in 0..ITERATIONS {
         let mut jj = jac.clone();
         for (i, r) in res.iter().enumerate() {
@@ -223,32 +259,24 @@ pub fn balance_trunk(
                 jj.row_mut(i).fill(0.0);
             }
         }
-        let a = jj.transpose() * &jj + DMatrix::identity(nb, nb) * RIDGE;
+        let a = jj.transpose() * &jj + DMatrix::identity(nc, nc) * RIDGE;
         let b = -(jj.transpose() * DVector::from_vec(res.clone())) - &c * RIDGE;
         let Some(dc) = a.lu().solve(&b) else {
             break;
         };
         c += dc;
-        let beta = apply(&c);
         let mut qc = q0.clone();
-        for (f, b) in qc.iter_mut().zip(&beta) {
-            f[bend] += b;
-        }
-        res = outside(&demanded_cop_ml(model, &qc, rate_hz, &ml, &ss));
+        apply(&c, &mut qc);
+        res = outside(&demanded_cop(model, &qc, rate_hz, &at));
     }
-    let beta = apply(&c);
-    for (f, b) in q_filtered.iter_mut().zip(&beta) {
-        f[bend] += b;
-    }
+    let worst = apply(&c, q_filtered);
     if let Some(q) = q {
-        for (f, b) in q.iter_mut().zip(&beta) {
-            f[bend] += b;
-        }
+        apply(&c, q);
     }
     Ok(BalanceReport {
         frames: ss.len(),
         outside_rms_m: [before, rms(&res)],
-        max_correction_rad: beta.iter().fold(0.0, |m, b| m.max(b.abs())),
+        max_correction_rad: worst,
     })
 }
 
@@ -273,12 +301,13 @@ mod tests {
             q[m.coord_id(n).unwrap()] = v;
         }
         let frames = vec![q.clone(); 8];
-        let ml = Vector3::y();
-        let ss = [(3usize, [0.0, 0.0], 0.0), (4, [0.0, 0.0], 0.05)];
-        let cop = demanded_cop_ml(&m, &frames, 100.0, &ml, &ss);
+        let cop = demanded_cop(&m, &frames, 100.0, &[(3, 0.0), (4, 0.05)]);
         let com = m.com(&m.forward(&q));
         for c in cop {
-            assert!((c - com.y).abs() < 1e-9, "{c} vs {}", com.y);
+            assert!(
+                (c.x - com.x).abs() < 1e-9 && (c.y - com.y).abs() < 1e-9,
+                "{c:?} vs {com:?}"
+            );
         }
     }
 

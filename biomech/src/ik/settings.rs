@@ -67,6 +67,10 @@ pub struct IkSettings {
     /// `balanced` trunk: the demanded CoP is kept within this central fraction of the
     /// stance foot's medio-lateral extent ([`crate::dynamics::balance`]).
     pub trunk_balance_band: f64,
+    /// `balanced` trunk: also balance the anterior CoP with the lumbar extension. Off:
+    /// measured worse on all four walks (bundled My r .86 → .56; thesis' walks
+    /// .86/.79/.85 → .63/.31/.48; `SAGITTAL=1 BAND=0.75 trunk_variants`).
+    pub trunk_balance_sagittal: bool,
     /// Place the HAT's head, thorax and arm segments (Dumas 2007) by the upper-body markers
     /// at the calibration frames when the trial has them (C7 and CLAV at least); else, or
     /// when false, the neutral default HAT.
@@ -95,6 +99,7 @@ impl Default for IkSettings {
             trunk_pitch: crate::model::trunk::TrunkPitch::BalancedOverHips,
             trunk_counter_rotation: [1.0; 3],
             trunk_balance_band: crate::dynamics::balance::BAND,
+            trunk_balance_sagittal: false,
             hat_from_markers: true,
             mass_convention: crate::model::bsip::MassConvention::Dumas2007,
         }
