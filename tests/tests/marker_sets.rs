@@ -158,9 +158,8 @@ async fn a_relabelled_walk_with_a_marker_set_file_gives_the_built_in_metrics() {
     );
 
     // One validation job each: the built-in set on the original file, the set file on the
-    // relabelled one (shipped with the study as an input). Same metrics to 1e-9
-    // (relative for values above 1, such as the 62 kg body mass): the set's markers
-    // are ordered by name, so the renamed ones enter the IK sums in another order.
+    // relabelled one (shipped with the study as an input). Same metrics to 1e-9 (the
+    // set keeps the file's marker order, so the arithmetic is the same: in fact equal).
     let a = one_job(
         d,
         write_study(d, "builtin", "bundled.c3d", "plug_in_gait_lower_body"),
@@ -179,10 +178,7 @@ async fn a_relabelled_walk_with_a_marker_set_file_gives_the_built_in_metrics() {
         let vb = b
             .get(k)
             .unwrap_or_else(|| panic!("{k} missing with the set file"));
-        assert!(
-            (va - vb).abs() <= 1e-9 * va.abs().max(1.0),
-            "{k}: {va} vs {vb}"
-        );
+        assert!((va - vb).abs() <= 1e-9, "{k}: {va} vs {vb}");
         compared += 1;
     }
     assert!(compared > 30 && a.contains_key("r_fz"), "{compared}: {a:?}");
