@@ -148,6 +148,18 @@ pub struct RunSummary {
 /// `run STUDY.toml`: serve, submit, start local workers, show progress, export results
 /// when the study is finished. Running the same spec again resumes it.
 pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSummary> {
+    run_with_http(opts, executor, None).await
+}
+
+/// [`run`], with the dashboard ([`crate::http`]) served on `http` while it runs.
+pub async fn run_with_http(
+    opts: RunOptions,
+    executor: Arc<dyn Executor>,
+    http: Option<crate::http::HttpOptions>,
+) -> Result<RunSummary> {
+    if let Some(h) = &http {
+        crate::http::check_listen(&h.listen, h.insecure).await?;
+    }
     let (text, inputs) = spec::read_study_file(&opts.spec)?;
     let prepared = spec::prepare(&text, &opts.spec.display().to_string(), &inputs)?;
     let name = prepared.spec.name.clone();
@@ -170,6 +182,14 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
         eprintln!("{note}");
     }
     let srv = server::start(&opts.db, &opts.listen, opts.queue.clone()).await?;
+    let dashboard = match &http {
+        Some(h) => {
+            let d = crate::http::start(srv.queue.clone(), h).await?;
+            eprintln!("dashboard: {}", d.url());
+            Some(d)
+        }
+        None => None,
+    };
     let sub = srv.queue.submit(prepared).await?;
     if sub.created {
         eprintln!(
@@ -225,6 +245,7 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
                 eprintln!("interrupted: finished jobs are kept; run the same command again to resume");
                 let _ = stop_tx.send(true);
                 for h in handles { let _ = h.await; }
+                if let Some(d) = dashboard { d.stop().await; }
                 srv.stop().await;
                 return Err(Error::Transport("interrupted".into()));
             }
@@ -270,6 +291,9 @@ pub async fn run(opts: RunOptions, executor: Arc<dyn Executor>) -> Result<RunSum
         for r in &mut rows {
             r.artifact = None;
         }
+    }
+    if let Some(d) = dashboard {
+        d.stop().await;
     }
     srv.stop().await;
     Ok(RunSummary {

@@ -7,8 +7,10 @@ pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod export;
+pub mod http;
 pub mod queue;
 pub mod server;
+pub mod telemetry;
 
 pub use error::{Error, Result};
 pub use i2s_study::{kinds, plots, report, spec};

@@ -1,4 +1,5 @@
-//! `coordinator`: run, serve, submit, status, cancel, export, check-trial, bench-queue.
+//! `coordinator`: run, serve, submit, status, cancel, export, check-trial, bench-queue,
+//! bench-http.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -7,6 +8,7 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use i2s_coordinator::cli::{self, RunOptions, Source};
+use i2s_coordinator::http::HttpOptions;
 use i2s_coordinator::queue::{self, JobState, QueueConfig};
 use i2s_coordinator::{bench, export, kinds, server};
 use i2s_worker::executor::PipelineExecutor;
@@ -40,6 +42,17 @@ enum Cmd {
         /// Where results.csv/results.json go (default: next to the database).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also serve the dashboard (HTML, JSON API, /metrics) on this address, e.g.
+        /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
+        #[arg(long, env = "I2S_HTTP")]
+        http: Option<String>,
+        /// Serve --http on a non-loopback address: the dashboard has no authentication
+        /// and no TLS.
+        #[arg(long, requires = "http")]
+        insecure: bool,
+        /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
+        #[arg(long, requires = "http")]
+        http_cancel: bool,
     },
     /// Serve the queue to remote workers.
     Serve {
@@ -53,6 +66,17 @@ enum Cmd {
         /// Backoff after a first failure, seconds (doubles per failure).
         #[arg(long, env = "I2S_RETRY_BASE", default_value_t = 0.5)]
         retry_base: f64,
+        /// Also serve the dashboard (HTML, JSON API, /metrics) on this address, e.g.
+        /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
+        #[arg(long, env = "I2S_HTTP")]
+        http: Option<String>,
+        /// Serve --http on a non-loopback address: the dashboard has no authentication
+        /// and no TLS.
+        #[arg(long, requires = "http")]
+        insecure: bool,
+        /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
+        #[arg(long, requires = "http")]
+        http_cancel: bool,
     },
     /// Submit a study to a running coordinator.
     Submit {
@@ -132,6 +156,22 @@ enum Cmd {
         #[arg(long, env = "I2S_DB", default_value = "i2s-sweep.db")]
         db: PathBuf,
     },
+    /// Dashboard benchmark: response times of /api/studies, a study page, status and
+    /// /metrics over synthetic studies.
+    BenchHttp {
+        /// Studies to create.
+        #[arg(long, default_value_t = 10)]
+        studies: usize,
+        /// Jobs per study.
+        #[arg(long, default_value_t = 100_000)]
+        jobs: u64,
+        /// Database (kept, so a second run measures without creating it again).
+        #[arg(long, default_value = "target/bench-http.db")]
+        db: PathBuf,
+        /// Requests per endpoint.
+        #[arg(long, default_value_t = 20)]
+        requests: usize,
+    },
     /// Queue benchmark: no-op job round-trips per second over loopback gRPC.
     BenchQueue {
         #[arg(long, default_value_t = 4000)]
@@ -147,6 +187,14 @@ fn default_threads() -> usize {
     std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1)
+}
+
+fn http_options(http: Option<String>, insecure: bool, http_cancel: bool) -> Option<HttpOptions> {
+    http.map(|listen| HttpOptions {
+        listen,
+        insecure,
+        allow_cancel: http_cancel,
+    })
 }
 
 fn source(db: Option<PathBuf>, coordinator: Option<String>) -> Source {
@@ -182,8 +230,11 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             db,
             workers,
             out,
+            http,
+            insecure,
+            http_cancel,
         } => {
-            let s = cli::run(
+            let s = cli::run_with_http(
                 RunOptions {
                     spec,
                     db: db.clone(),
@@ -193,6 +244,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                     queue: QueueConfig::default(),
                 },
                 Arc::new(PipelineExecutor::default()),
+                http_options(http, insecure, http_cancel),
             )
             .await?;
             println!("{}", cli::status_text(&s.study));
@@ -225,7 +277,14 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             listen,
             lease_ttl,
             retry_base,
+            http,
+            insecure,
+            http_cancel,
         } => {
+            let http = http_options(http, insecure, http_cancel);
+            if let Some(h) = &http {
+                i2s_coordinator::http::check_listen(&h.listen, h.insecure).await?;
+            }
             let cfg = QueueConfig {
                 lease_ttl: Duration::from_secs_f64(lease_ttl),
                 retry_base: Duration::from_secs_f64(retry_base),
@@ -233,7 +292,18 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             };
             let srv = server::start(&db, &listen, cfg).await?;
             println!("serving on {} (database {})", srv.url(), db.display());
+            let dashboard = match &http {
+                Some(h) => {
+                    let d = i2s_coordinator::http::start(srv.queue.clone(), h).await?;
+                    println!("dashboard on {}", d.url());
+                    Some(d)
+                }
+                None => None,
+            };
             tokio::signal::ctrl_c().await?;
+            if let Some(d) = dashboard {
+                d.stop().await;
+            }
             srv.stop().await;
             Ok(ExitCode::SUCCESS)
         }
@@ -379,6 +449,15 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             let rows = queue::export(&pool, &study, false).await?;
             println!("{}", cli::status_text(&info));
             println!("\n{}", kinds::report(&info.kind, &rows));
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::BenchHttp {
+            studies,
+            jobs,
+            db,
+            requests,
+        } => {
+            i2s_coordinator::http::bench::bench_http(&db, studies, jobs, requests).await?;
             Ok(ExitCode::SUCCESS)
         }
         Cmd::BenchQueue {

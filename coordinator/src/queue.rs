@@ -347,6 +347,10 @@ impl Queue {
     pub async fn export(&self, study: &str, with_artifacts: bool) -> Result<Vec<ExportRow>> {
         export(&self.read, study, with_artifacts).await
     }
+    /// The read-only pool (status, export and the dashboard's aggregate queries).
+    pub fn read_pool(&self) -> &SqlitePool {
+        &self.read
+    }
     /// The content of a stored input.
     pub async fn input(&self, sha256: &str) -> Result<Vec<u8>> {
         let row = sqlx::query("SELECT content FROM inputs WHERE sha256 = ?")
@@ -408,6 +412,7 @@ impl Writer {
                     Err(_) => break,
                 }
             }
+            let t0 = std::time::Instant::now();
             if let Err(e) = sqlx::query("BEGIN IMMEDIATE").execute(&mut self.conn).await {
                 let msg = e.to_string();
                 tracing::error!("BEGIN IMMEDIATE failed: {msg}");
@@ -443,6 +448,9 @@ impl Writer {
                     }
                 },
             };
+            crate::telemetry::global()
+                .write_tx_seconds
+                .observe(t0.elapsed().as_secs_f64());
             for f in finishes {
                 f(commit_err.clone());
             }
@@ -877,6 +885,14 @@ impl Writer {
             .await?
             .rows_affected();
             if n == 1 {
+                if let Ok(m) = self.meta(k.study_id).await {
+                    crate::telemetry::global()
+                        .job_run_seconds
+                        .get_or_create(&crate::telemetry::KindLabel {
+                            kind: m.kind.clone(),
+                        })
+                        .observe(res.run_seconds);
+                }
                 // A finished baseline releases its dependents.
                 sqlx::query("UPDATE jobs SET state = 'pending' WHERE study_id = ? AND depends_on = ? AND state = 'waiting'")
                     .bind(k.study_id)
@@ -1031,6 +1047,7 @@ impl Writer {
             .fetch_all(&mut self.conn)
             .await?;
         let n = expired.len() as u64;
+        crate::telemetry::global().leases_expired.inc_by(n);
         for r in expired {
             let sid: i64 = r.get(0);
             let idx = r.get::<i64, _>(1) as u64;
@@ -1133,14 +1150,7 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
     let mut out = Vec::new();
     for r in rows {
         let sid: i64 = r.get(0);
-        let mut counts = BTreeMap::new();
-        for c in sqlx::query("SELECT state, COUNT(*) FROM jobs WHERE study_id = ? GROUP BY state")
-            .bind(sid)
-            .fetch_all(pool)
-            .await?
-        {
-            counts.insert(c.get::<String, _>(0), c.get::<i64, _>(1) as u64);
-        }
+        let counts = state_counts(pool, sid).await?;
         // Rate over the last 30 s of completions (or since the first one).
         let window = 30.0;
         let rate_row = sqlx::query(
@@ -1241,4 +1251,175 @@ pub async fn export(
             })
         })
         .collect()
+}
+
+/// Jobs per state of one study (states with no job left out). Reads the counts the
+/// triggers of migration 0003 keep; a database not yet migrated (a read-only CLI on an
+/// older file) is counted the slow way.
+pub async fn state_counts(pool: &SqlitePool, sid: i64) -> Result<BTreeMap<String, u64>> {
+    let kept = sqlx::query("SELECT state, n FROM study_state_counts WHERE study_id = ? AND n > 0")
+        .bind(sid)
+        .fetch_all(pool)
+        .await;
+    let rows = match kept {
+        Ok(rows) => rows,
+        Err(sqlx::Error::Database(e)) if e.message().contains("no such table") => {
+            sqlx::query("SELECT state, COUNT(*) FROM jobs WHERE study_id = ? GROUP BY state")
+                .bind(sid)
+                .fetch_all(pool)
+                .await?
+        }
+        Err(e) => return Err(e.into()),
+    };
+    Ok(rows
+        .into_iter()
+        .map(|c| (c.get::<String, _>(0), c.get::<i64, _>(1) as u64))
+        .collect())
+}
+
+/// Failed jobs of a study sharing one message (the message without the queue's
+/// "(worker …, attempt …)" suffix).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct FailureGroup {
+    pub message: String,
+    pub count: u64,
+    pub first_index: u64,
+    pub last_index: u64,
+}
+
+/// A study's failed jobs grouped by message, largest group first (at most `limit`).
+pub async fn failure_groups(pool: &SqlitePool, sid: i64, limit: u32) -> Result<Vec<FailureGroup>> {
+    let rows = sqlx::query(
+        "SELECT CASE WHEN instr(last_error, ' (worker ') > 0
+                     THEN substr(last_error, 1, instr(last_error, ' (worker ') - 1)
+                     ELSE COALESCE(last_error, '') END AS msg,
+                COUNT(*), MIN(idx), MAX(idx)
+         FROM jobs WHERE study_id = ? AND state = 'failed'
+         GROUP BY msg ORDER BY COUNT(*) DESC, MIN(idx) LIMIT ?",
+    )
+    .bind(sid)
+    .bind(limit as i64)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|r| FailureGroup {
+            message: r.get(0),
+            count: r.get::<i64, _>(1) as u64,
+            first_index: r.get::<i64, _>(2) as u64,
+            last_index: r.get::<i64, _>(3) as u64,
+        })
+        .collect())
+}
+
+/// What one worker did for one study (kept by the triggers of migration 0003).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StudyWorker {
+    pub study_id: i64,
+    pub study: String,
+    pub worker: String,
+    /// The name the worker registered with (empty if unknown).
+    pub name: String,
+    /// Leases taken (attempts started).
+    pub leases: u64,
+    pub done: u64,
+    /// Failed attempts (reported failures and expired leases).
+    pub failures: u64,
+    /// Jobs it holds now.
+    pub leased_now: u64,
+    /// When it last took a job of the study, s since the epoch.
+    pub last_lease_at: Option<f64>,
+}
+
+/// The workers that ran jobs of a study (`sid`), or the studies a worker ran jobs of
+/// (`worker`); most completions first.
+pub async fn study_workers(
+    pool: &SqlitePool,
+    sid: Option<i64>,
+    worker: Option<&str>,
+) -> Result<Vec<StudyWorker>> {
+    let rows = sqlx::query(
+        "SELECT sw.study_id, s.name, sw.worker, COALESCE(w.name, ''), sw.leases, sw.done, sw.failures, sw.last_at,
+                (SELECT COUNT(*) FROM jobs j WHERE j.study_id = sw.study_id AND j.state = 'leased' AND j.worker = sw.worker)
+         FROM study_workers sw JOIN studies s ON s.id = sw.study_id LEFT JOIN workers w ON w.id = sw.worker
+         WHERE (?1 IS NULL OR sw.study_id = ?1) AND (?2 IS NULL OR sw.worker = ?2)
+         ORDER BY sw.done DESC, sw.worker",
+    )
+    .bind(sid)
+    .bind(worker)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|r| StudyWorker {
+            study_id: r.get(0),
+            study: r.get(1),
+            worker: r.get(2),
+            name: r.get(3),
+            leases: r.get::<i64, _>(4) as u64,
+            done: r.get::<i64, _>(5) as u64,
+            failures: r.get::<i64, _>(6) as u64,
+            last_lease_at: r.get(7),
+            leased_now: r.get::<i64, _>(8) as u64,
+        })
+        .collect())
+}
+
+/// A registered worker.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct WorkerInfo {
+    pub id: String,
+    pub name: String,
+    pub threads: u32,
+    /// Kinds it declared (empty: any).
+    pub kinds: Vec<String>,
+    pub registered_at: f64,
+    pub last_seen: f64,
+    /// Seen within [`WORKER_SEEN_S`].
+    pub live: bool,
+    /// Jobs it holds now.
+    pub leased_now: u64,
+}
+
+/// Every registered worker (or the one with id `only`), most recently seen first.
+pub async fn workers(pool: &SqlitePool, only: Option<&str>) -> Result<Vec<WorkerInfo>> {
+    let t = now();
+    let mut leased: HashMap<String, u64> = HashMap::new();
+    for r in sqlx::query("SELECT worker, COUNT(*) FROM jobs WHERE state = 'leased' GROUP BY worker")
+        .fetch_all(pool)
+        .await?
+    {
+        if let Some(w) = r.get::<Option<String>, _>(0) {
+            leased.insert(w, r.get::<i64, _>(1) as u64);
+        }
+    }
+    let rows = sqlx::query(
+        "SELECT id, name, threads, kinds, registered_at, last_seen FROM workers
+         WHERE ?1 IS NULL OR id = ?1 ORDER BY last_seen DESC, id",
+    )
+    .bind(only)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows
+        .into_iter()
+        .map(|r| {
+            let id: String = r.get(0);
+            let last_seen: f64 = r.get(5);
+            WorkerInfo {
+                leased_now: leased.get(&id).copied().unwrap_or(0),
+                name: r.get(1),
+                threads: r.get::<i64, _>(2) as u32,
+                kinds: r
+                    .get::<String, _>(3)
+                    .split(',')
+                    .filter(|k| !k.is_empty())
+                    .map(String::from)
+                    .collect(),
+                registered_at: r.get(4),
+                live: t - last_seen <= WORKER_SEEN_S,
+                last_seen,
+                id,
+            }
+        })
+        .collect())
 }
