@@ -42,7 +42,7 @@ pub const RIDGE: f64 = 1e-2;
 /// Gauss–Newton steps.
 pub const ITERATIONS: usize = 6;
 /// Default band (chosen on four walks of two labs, README).
-pub const BAND: f64 = 0.75;
+pub const BAND: f64 = crate::ik::TRUNK_BALANCE_BAND;
 
 /// What the balancing did.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]

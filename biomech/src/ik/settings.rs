@@ -35,6 +35,11 @@ impl Default for SolverSettings {
 /// frequency ([`crate::model::trunk`]).
 pub const TRUNK_SMOOTHING_S: f64 = 2.0;
 
+/// Default band of the balanced trunk: the demanded CoP is kept from the stance points'
+/// centroid three quarters of the way to the outermost point (chosen on four walks of
+/// two labs; README).
+pub const TRUNK_BALANCE_BAND: f64 = 0.75;
+
 /// IK settings.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -98,7 +103,7 @@ impl Default for IkSettings {
             trunk_smoothing_s: TRUNK_SMOOTHING_S,
             trunk_pitch: crate::model::trunk::TrunkPitch::BalancedOverHips,
             trunk_counter_rotation: [1.0; 3],
-            trunk_balance_band: crate::dynamics::balance::BAND,
+            trunk_balance_band: TRUNK_BALANCE_BAND,
             trunk_balance_sagittal: false,
             hat_from_markers: true,
             mass_convention: crate::model::bsip::MassConvention::Dumas2007,
