@@ -99,8 +99,11 @@ impl TrialData {
         let (mut trial, mut reference) =
             load_reference(bytes, source, set, settings, mass_kg, height_m)?;
         // The balanced trunk's lateral bending needs the mass model: applied here, before
-        // anything reads the kinematics.
-        let trunk_balance = if reference.ik.trunk == crate::model::trunk::TrunkSource::Balanced {
+        // anything reads the kinematics. The IK left such a trunk upright (no trunk data,
+        // `auto` or `balanced`).
+        use crate::model::trunk::{TrunkModel, TrunkSource};
+        let wants_balance = matches!(settings.ik.trunk, TrunkModel::Auto | TrunkModel::Balanced);
+        let trunk_balance = if reference.ik.trunk == TrunkSource::Upright && wants_balance {
             let ik = &mut reference.ik;
             let r = dynamics::balance::balance_trunk(
                 &reference.model,
@@ -111,18 +114,8 @@ impl TrialData {
                 settings.ik.trunk_balance_sagittal,
             )
             .map_err(|e| Error::Input(format!("{source}: balanced trunk: {e}")))?;
-            let model = &reference.model;
-            ik.poses =
-                ik.q.iter()
-                    .map(|qf| {
-                        model
-                            .forward(qf)
-                            .body
-                            .iter()
-                            .map(crate::ik::pose7)
-                            .collect()
-                    })
-                    .collect();
+            ik.poses = crate::ik::poses_of(&reference.model, &ik.q);
+            ik.trunk = TrunkSource::Balanced;
             Some(r)
         } else {
             None

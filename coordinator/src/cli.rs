@@ -48,7 +48,8 @@ pub fn status_line(s: &StudyInfo) -> String {
     )
 }
 
-fn fmt_secs(s: f64) -> String {
+/// A duration for people: seconds, minutes or hours.
+pub(crate) fn fmt_secs(s: f64) -> String {
     if s < 120.0 {
         format!("{s:.0} s")
     } else if s < 7200.0 {

@@ -42,17 +42,8 @@ enum Cmd {
         /// Where results.csv/results.json go (default: next to the database).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Also serve the dashboard (HTML, JSON API, /metrics) on this address, e.g.
-        /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
-        #[arg(long, env = "I2S_HTTP")]
-        http: Option<String>,
-        /// Serve --http on a non-loopback address: the dashboard has no authentication
-        /// and no TLS.
-        #[arg(long, requires = "http")]
-        insecure: bool,
-        /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
-        #[arg(long, requires = "http")]
-        http_cancel: bool,
+        #[command(flatten)]
+        http: HttpArgs,
     },
     /// Serve the queue to remote workers.
     Serve {
@@ -66,17 +57,8 @@ enum Cmd {
         /// Backoff after a first failure, seconds (doubles per failure).
         #[arg(long, env = "I2S_RETRY_BASE", default_value_t = 0.5)]
         retry_base: f64,
-        /// Also serve the dashboard (HTML, JSON API, /metrics) on this address, e.g.
-        /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
-        #[arg(long, env = "I2S_HTTP")]
-        http: Option<String>,
-        /// Serve --http on a non-loopback address: the dashboard has no authentication
-        /// and no TLS.
-        #[arg(long, requires = "http")]
-        insecure: bool,
-        /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
-        #[arg(long, requires = "http")]
-        http_cancel: bool,
+        #[command(flatten)]
+        http: HttpArgs,
     },
     /// Submit a study to a running coordinator.
     Submit {
@@ -189,12 +171,30 @@ fn default_threads() -> usize {
         .unwrap_or(1)
 }
 
-fn http_options(http: Option<String>, insecure: bool, http_cancel: bool) -> Option<HttpOptions> {
-    http.map(|listen| HttpOptions {
-        listen,
-        insecure,
-        allow_cancel: http_cancel,
-    })
+/// The dashboard's flags, shared by `run` and `serve`.
+#[derive(clap::Args, Debug)]
+struct HttpArgs {
+    /// Also serve the dashboard (HTML, JSON API, /metrics) on this address, e.g.
+    /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
+    #[arg(long, env = "I2S_HTTP")]
+    http: Option<String>,
+    /// Serve --http on a non-loopback address: the dashboard has no authentication
+    /// and no TLS.
+    #[arg(long, requires = "http")]
+    insecure: bool,
+    /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
+    #[arg(long, requires = "http")]
+    http_cancel: bool,
+}
+
+impl HttpArgs {
+    fn options(self) -> Option<HttpOptions> {
+        self.http.map(|listen| HttpOptions {
+            listen,
+            insecure: self.insecure,
+            allow_cancel: self.http_cancel,
+        })
+    }
 }
 
 fn source(db: Option<PathBuf>, coordinator: Option<String>) -> Source {
@@ -231,8 +231,6 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             workers,
             out,
             http,
-            insecure,
-            http_cancel,
         } => {
             let s = cli::run_with_http(
                 RunOptions {
@@ -244,7 +242,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                     queue: QueueConfig::default(),
                 },
                 Arc::new(PipelineExecutor::default()),
-                http_options(http, insecure, http_cancel),
+                http.options(),
             )
             .await?;
             println!("{}", cli::status_text(&s.study));
@@ -278,10 +276,8 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             lease_ttl,
             retry_base,
             http,
-            insecure,
-            http_cancel,
         } => {
-            let http = http_options(http, insecure, http_cancel);
+            let http = http.options();
             if let Some(h) = &http {
                 i2s_coordinator::http::check_listen(&h.listen, h.insecure).await?;
             }

@@ -133,27 +133,25 @@ pub fn marker_set_for_check(
     source: &str,
     settings: &PipelineSettings,
 ) -> Result<(MarkerSet, bool)> {
-    use crate::settings::MarkerSetChoice;
-    match MarkerSetChoice::of(choice)
-        .map_err(|why| Error::setting("--marker-set", format!("{choice:?}"), why))?
-    {
-        MarkerSetChoice::File(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| Error::io(std::path::PathBuf::from(p), e))?;
-            Ok((
-                MarkerSet::from_file_text(&text, p).map_err(i2s_biomech::Error::from)?,
-                false,
-            ))
-        }
-        _ => {
-            let s = PipelineSettings {
-                marker_set: choice.to_string(),
-                ..settings.clone()
-            };
-            let set = crate::context::marker_set_for(bytes, source, &s, &[])?;
-            Ok((set, choice == crate::settings::AUTO))
-        }
-    }
+    let s = PipelineSettings {
+        marker_set: choice.to_string(),
+        ..settings.clone()
+    };
+    crate::settings::MarkerSetChoice::of(choice)
+        .map_err(|why| Error::setting("--marker-set", format!("{choice:?}"), why))?;
+    let set = s.marker_set_with(
+        &|| {
+            let trial = Trial::from_c3d_bytes(bytes, source, &s.trial_options())
+                .map_err(i2s_biomech::Error::from)?;
+            Ok(MarkerSet::auto(&trial).map_err(i2s_biomech::Error::from)?)
+        },
+        &|path| {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Error::io(std::path::PathBuf::from(path), e))?;
+            Ok((path.to_string(), text))
+        },
+    )?;
+    Ok((set, choice == crate::settings::AUTO))
 }
 
 /// Whole-body CoM against a reference CoM series.

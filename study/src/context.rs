@@ -14,7 +14,6 @@ use i2s_biomech::dynamics::DynamicsResult;
 use i2s_biomech::trial::{MarkerSet, Trial};
 
 use crate::job::{JobInput, LocalInput};
-use crate::settings::MarkerSetChoice;
 use crate::settings::PipelineSettings;
 use crate::{Error, Result};
 
@@ -91,40 +90,35 @@ impl TrialContext {
     }
 }
 
-/// The marker set of `settings` for the trial in `bytes`: `auto` reads the trial and
-/// chooses; a stored file is read from the job's inputs (role `marker_set`).
+/// The marker set of `settings` for the trial in `bytes` on a worker: `auto` reads the
+/// trial and chooses; a stored file is read from the job's inputs (role `marker_set`).
 pub fn marker_set_for(
     bytes: &[u8],
     source: &str,
     settings: &PipelineSettings,
     inputs: &[LocalInput],
 ) -> Result<MarkerSet> {
-    match settings.marker_set_choice()? {
-        MarkerSetChoice::Auto => {
+    settings.marker_set_with(
+        &|| {
             let trial = Trial::from_c3d_bytes(bytes, source, &settings.trial_options())
                 .map_err(i2s_biomech::Error::from)?;
             Ok(MarkerSet::auto(&trial).map_err(i2s_biomech::Error::from)?)
-        }
-        MarkerSetChoice::Builtin(n) => Ok(MarkerSet::builtin(n).map_err(i2s_biomech::Error::from)?),
-        MarkerSetChoice::Stored(sha) => {
+        },
+        &|sha| {
             let input = inputs
                 .iter()
                 .find(|i| i.role == "marker_set" && i.sha256 == sha)
                 .ok_or_else(|| {
                     Error::input(format!(
-                        "pipeline.marker_set = file:{sha}: the job carries no such marker-set input"
+                        "pipeline.marker_set = {sha:?}: the job carries no such marker-set input \
+                         (a path is resolved at submission; the stored spec names file:<sha256>)"
                     ))
                 })?;
             let text = std::fs::read_to_string(&input.path)
                 .map_err(|e| Error::io(input.path.clone(), e))?;
-            Ok(MarkerSet::from_file_text(&text, &input.name).map_err(i2s_biomech::Error::from)?)
-        }
-        MarkerSetChoice::File(p) => Err(Error::setting(
-            "pipeline.marker_set",
-            format!("{p:?}"),
-            "a marker-set path is resolved at submission; the stored spec names file:<sha256>",
-        )),
-    }
+            Ok((input.name.clone(), text))
+        },
+    )
 }
 
 /// Caches contexts per (input hash, settings, subject overrides).

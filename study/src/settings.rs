@@ -336,40 +336,25 @@ impl PipelineSettings {
         })
     }
 
-    /// The marker set for a trial: `auto` chooses by the trial's markers; a stored file
-    /// (`file:<sha256>`) is read through `stored`, which maps the hash to the file's
-    /// text. A set that the trial does not fit is an error naming the trial, the set
-    /// and the missing markers.
-    pub fn resolve_marker_set(
+    /// The marker set `marker_set` names. `auto` asks `auto` (which reads the trial and
+    /// chooses, [`MarkerSet::auto`]); a marker-set file — stored (`file:<sha256>`) or as
+    /// written in the study — is read through `file`, which maps the hash or path to the
+    /// file's (name, text). Whether the trial has the set's markers is the caller's check
+    /// ([`MarkerSet::missing_in`]).
+    pub fn marker_set_with(
         &self,
-        trial: &i2s_biomech::trial::Trial,
-        stored: &dyn Fn(&str) -> Result<(String, String)>,
+        auto: &dyn Fn() -> Result<MarkerSet>,
+        file: &dyn Fn(&str) -> Result<(String, String)>,
     ) -> Result<MarkerSet> {
-        let set = match self.marker_set_choice()? {
-            MarkerSetChoice::Auto => return Ok(MarkerSet::auto(trial)?),
-            MarkerSetChoice::Builtin(n) => MarkerSet::builtin(n)?,
-            MarkerSetChoice::Stored(sha) => {
-                let (name, text) = stored(sha)?;
-                MarkerSet::from_file_text(&text, &name)?
-            }
-            MarkerSetChoice::File(p) => {
-                return Err(Error::setting(
-                    "pipeline.marker_set",
-                    format!("{p:?}"),
-                    "a marker-set file must be read with its study (spec::prepare)",
-                ))
-            }
+        let from_file = |key: &str| -> Result<MarkerSet> {
+            let (name, text) = file(key)?;
+            Ok(MarkerSet::from_file_text(&text, &name)?)
         };
-        let missing = set.missing_in(trial);
-        if !missing.is_empty() {
-            return Err(Error::input(format!(
-                "{}: lacks markers of marker set {}: {}",
-                trial.source,
-                set.name,
-                missing.join(", ")
-            )));
+        match self.marker_set_choice()? {
+            MarkerSetChoice::Auto => auto(),
+            MarkerSetChoice::Builtin(n) => Ok(MarkerSet::builtin(n)?),
+            MarkerSetChoice::Stored(key) | MarkerSetChoice::File(key) => from_file(key),
         }
-        Ok(set)
     }
 
     /// Trial reading options (subject overrides are passed separately).

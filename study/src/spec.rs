@@ -365,27 +365,27 @@ pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
                 marker_set: choice.clone(),
                 ..settings.clone()
             };
-            let set = match (s.marker_set_choice()?, set_file) {
-                (crate::settings::MarkerSetChoice::File(path), Some(f)) => {
-                    let text = String::from_utf8_lossy(&f.content);
-                    let set = i2s_biomech::trial::MarkerSet::from_file_text(&text, path)
-                        .map_err(i2s_biomech::Error::from)?;
-                    let missing = set.missing_in(&trial);
-                    if !missing.is_empty() {
-                        return Err(Error::Spec(format!(
-                            "trials[{k}]: {source}: lacks markers of marker set {} ({path}): {}",
-                            set.name,
-                            missing.join(", ")
-                        )));
-                    }
-                    set
-                }
-                _ => s
-                    .resolve_marker_set(&trial, &|sha| {
-                        Err(Error::input(format!("marker-set file:{sha} not supplied")))
-                    })
-                    .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?,
-            };
+            let set = s
+                .marker_set_with(
+                    &|| Ok(i2s_biomech::trial::MarkerSet::auto(&trial)?),
+                    &|path| match set_file {
+                        Some(f) => {
+                            Ok((path.to_string(), String::from_utf8_lossy(&f.content).into()))
+                        }
+                        None => Err(Error::input(format!(
+                            "marker-set file {path:?} not supplied"
+                        ))),
+                    },
+                )
+                .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?;
+            let missing = set.missing_in(&trial);
+            if !missing.is_empty() {
+                return Err(Error::Spec(format!(
+                    "trials[{k}]: {source}: lacks markers of marker set {}: {}",
+                    set.name,
+                    missing.join(", ")
+                )));
+            }
             notes.push(format!(
                 "{source}: marker set {}{}",
                 set.name,

@@ -317,19 +317,15 @@ mod tests {
     #[test]
     fn balancing_the_bundled_walk_keeps_the_demanded_cop_over_the_stance_foot() {
         let set = crate::trial::MarkerSet::builtin("plug_in_gait_lower_body").unwrap();
+        let build = |s: &crate::assemble::AssembleSettings| {
+            let (b, p) = (crate::testdata::bytes(), crate::testdata::PATH);
+            crate::assemble::TrialData::build(b, p, &set, s, None, None).unwrap()
+        };
         let s = crate::assemble::AssembleSettings {
             arm_swing: false,
             ..Default::default()
         };
-        let d = crate::assemble::TrialData::build(
-            crate::testdata::bytes(),
-            crate::testdata::PATH,
-            &set,
-            &s,
-            None,
-            None,
-        )
-        .unwrap();
+        let d = build(&s);
         assert_eq!(d.reference.ik.trunk, TrunkSource::Balanced);
         let r = d.trunk_balance.expect("balanced");
         assert!(r.frames > 100, "{r:?}");
@@ -343,15 +339,7 @@ mod tests {
             },
             ..s
         };
-        let u = crate::assemble::TrialData::build(
-            crate::testdata::bytes(),
-            crate::testdata::PATH,
-            &set,
-            &up,
-            None,
-            None,
-        )
-        .unwrap();
+        let u = build(&up);
         let bend = d.reference.model.coord_id("lumbar_bending").unwrap();
         for (a, b) in d
             .reference

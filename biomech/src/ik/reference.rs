@@ -156,10 +156,7 @@ pub fn reference_kinematics(
         0.0
     };
     let q_filtered = filter_coords(&q, s.filter_cutoff_hz, rate_hz)?;
-    let poses = q
-        .iter()
-        .map(|qf| model.forward(qf).body.iter().map(pose7).collect())
-        .collect();
+    let poses = poses_of(&model, &q);
     let ik = IkResult {
         time: (0..table.n_frames)
             .map(|f| first_frame_time + f as f64 / rate_hz)
@@ -173,7 +170,13 @@ pub fn reference_kinematics(
         residuals: res,
         rms,
         iterations: iters,
-        trunk,
+        // A balanced trunk is upright until the assembly adds the balance (it needs the
+        // mass model): the label says what these kinematics are.
+        trunk: if trunk == TrunkSource::Balanced {
+            TrunkSource::Upright
+        } else {
+            trunk
+        },
         trunk_pitch_rad,
         markers,
     };

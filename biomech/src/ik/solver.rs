@@ -265,7 +265,14 @@ pub struct IkResult {
     pub trunk_pitch_rad: f64,
 }
 
-pub fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
+/// Body poses per frame ([`IkResult::poses`]) of coordinates `q`.
+pub fn poses_of(model: &Model, q: &[Vec<f64>]) -> Vec<Vec<[f64; 7]>> {
+    q.iter()
+        .map(|qf| model.forward(qf).body.iter().map(pose7).collect())
+        .collect()
+}
+
+pub(super) fn pose7(h: &Isometry3<f64>) -> [f64; 7] {
     let t = h.translation.vector;
     let r = h.rotation;
     [t.x, t.y, t.z, r.w, r.i, r.j, r.k]

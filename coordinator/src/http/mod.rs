@@ -484,26 +484,19 @@ fn progress_svg(rows: &[queue::ExportRow]) -> Option<String> {
             pts.push_str(&format!(" {x:.1},{y:.1}"));
         }
     }
-    let (unit, scale) = if span > 7200.0 {
-        ("h", 3600.0)
-    } else if span > 120.0 {
-        ("min", 60.0)
-    } else {
-        ("s", 1.0)
-    };
+    let dur = crate::cli::fmt_secs(span);
     Some(format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" \
          font-family=\"sans-serif\" font-size=\"11\">\
          <rect x=\"{m}\" y=\"{m}\" width=\"{iw}\" height=\"{ih}\" fill=\"none\" stroke=\"#bbb\"/>\
          <polyline points=\"{pts}\" fill=\"none\" stroke=\"#2a6\" stroke-width=\"2\"/>\
-         <text x=\"{m}\" y=\"18\">jobs finished: {n} of {total} over {dur:.1} {unit}</text>\
-         <text x=\"{m}\" y=\"{yb}\">0</text><text x=\"{xr}\" y=\"{yb}\" text-anchor=\"end\">{dur:.1} {unit}</text>\
+         <text x=\"{m}\" y=\"18\">jobs finished: {n} of {total} over {dur}</text>\
+         <text x=\"{m}\" y=\"{yb}\">0</text><text x=\"{xr}\" y=\"{yb}\" text-anchor=\"end\">{dur}</text>\
          </svg>",
         iw = w - 2.0 * m,
         ih = h - 2.0 * m,
         n = t.len(),
         total = rows.len(),
-        dur = span / scale,
         yb = h - 10.0,
         xr = w - m,
     ))
@@ -634,32 +627,44 @@ fn attachment(name: &str, ext: &str) -> HeaderValue {
         .unwrap_or_else(|_| HeaderValue::from_static("attachment"))
 }
 
-async fn export_csv(State(app): State<Shared>, Path(name): Path<String>) -> HResult<Response> {
-    let rows = queue::export(&app.pool, &name, false).await?;
-    let body = tokio::task::spawn_blocking(move || crate::export::to_csv(&rows))
+/// A study's export as a download: `render` (CSV or JSON) off the runtime.
+async fn export_file(
+    app: &App,
+    name: &str,
+    ext: &str,
+    content_type: &'static str,
+    render: fn(&[queue::ExportRow]) -> String,
+) -> HResult<Response> {
+    let rows = queue::export(&app.pool, name, false).await?;
+    let body = tokio::task::spawn_blocking(move || render(&rows))
         .await
         .map_err(|e| HttpError(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
     let mut h = HeaderMap::new();
-    h.insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("text/csv; charset=utf-8"),
-    );
-    h.insert(header::CONTENT_DISPOSITION, attachment(&name, "csv"));
+    h.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type));
+    h.insert(header::CONTENT_DISPOSITION, attachment(name, ext));
     Ok((h, body).into_response())
 }
 
+async fn export_csv(State(app): State<Shared>, Path(name): Path<String>) -> HResult<Response> {
+    export_file(
+        &app,
+        &name,
+        "csv",
+        "text/csv; charset=utf-8",
+        crate::export::to_csv,
+    )
+    .await
+}
+
 async fn export_json(State(app): State<Shared>, Path(name): Path<String>) -> HResult<Response> {
-    let rows = queue::export(&app.pool, &name, false).await?;
-    let body = tokio::task::spawn_blocking(move || crate::export::to_json(&rows))
-        .await
-        .map_err(|e| HttpError(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-    let mut h = HeaderMap::new();
-    h.insert(
-        header::CONTENT_TYPE,
-        HeaderValue::from_static("application/json"),
-    );
-    h.insert(header::CONTENT_DISPOSITION, attachment(&name, "json"));
-    Ok((h, body).into_response())
+    export_file(
+        &app,
+        &name,
+        "json",
+        "application/json",
+        crate::export::to_json,
+    )
+    .await
 }
 
 /// The cancel form's fields: the study's name typed again (or sent by the confirmed

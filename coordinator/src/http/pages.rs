@@ -37,16 +37,6 @@ fn layout(title: &str, body_attrs: &str, body: &str) -> String {
     )
 }
 
-fn fmt_secs(s: f64) -> String {
-    if s < 120.0 {
-        format!("{s:.0} s")
-    } else if s < 7200.0 {
-        format!("{:.1} min", s / 60.0)
-    } else {
-        format!("{:.1} h", s / 3600.0)
-    }
-}
-
 fn fmt_time(t: Option<f64>) -> String {
     match t {
         Some(t) => {
@@ -54,7 +44,7 @@ fn fmt_time(t: Option<f64>) -> String {
             if ago < 0.5 {
                 "now".into()
             } else {
-                format!("{} ago", fmt_secs(ago))
+                format!("{} ago", crate::cli::fmt_secs(ago))
             }
         }
         None => "—".into(),
@@ -63,7 +53,7 @@ fn fmt_time(t: Option<f64>) -> String {
 
 fn eta(info: &crate::queue::StudyInfo) -> String {
     match info.eta_seconds {
-        Some(e) if info.state == StudyState::Active => fmt_secs(e),
+        Some(e) if info.state == StudyState::Active => crate::cli::fmt_secs(e),
         Some(_) => "—".into(),
         None => "unknown".into(),
     }
