@@ -21,6 +21,7 @@ pub mod classic_id;
 pub mod dynamics;
 pub mod error;
 pub mod ik;
+pub mod imu;
 pub mod measured;
 pub mod model;
 pub mod muscle;

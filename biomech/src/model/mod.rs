@@ -45,6 +45,7 @@
 //! positions).
 
 pub mod bsip;
+pub mod motion;
 pub mod scaling;
 pub mod trunk;
 pub mod xml;
