@@ -27,6 +27,7 @@ pub mod model;
 pub mod muscle;
 pub mod numeric;
 pub mod table;
+pub mod tracking;
 pub mod trial;
 
 pub use error::{Error, Result};

@@ -1,0 +1,1153 @@
+//! IMU tracking (thesis §2.3.2, §3.1.4): the model's generalized coordinates from the
+//! signals of virtual (or real) IMUs, tracked with the *nominal* sensor placement.
+//!
+//! # Design: an EKF over the generalized coordinates (issue option b)
+//! The state is `x = (q, q̇, q̈)` of the tracked coordinates (all of the model's but the
+//! lumbar ones when nothing measures the trunk). The joints hold **by construction**:
+//! 3-DoF hips, the knee hinge with its coupled translations, and the ankle and subtalar
+//! hinges about their non-orthogonal axes are the model's own joints, so the thesis'
+//! connection constraints (eq. 2.31), hinge constraints (eq. 2.2) and the two-axis ankle
+//! (eq. 3.6–3.9: `e_2axes = 0` identically) need no virtual measurements. We chose this
+//! over the Quattracker's per-IMU states because (i) nothing can drift apart, so no
+//! constraint weight trades accuracy against connection, (ii) the state is 3·18 or 3·21
+//! numbers instead of 16 per IMU plus constraints, and (iii) the output already is what
+//! the dynamics need.
+//!
+//! **Process model**: per coordinate a constant-acceleration model with white jerk,
+//! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
+//! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
+//! (σ_j per rotational and translational coordinate), block-diagonal, applied to `P`
+//! by row and column operations (no dense `F P Fᵀ`).
+//!
+//! **Measurements** per sensor (eq. 2.28–2.30) through the forward kinematics and
+//! [`crate::model::motion`]: gyroscope `R_SWᵀ ω`, accelerometer `R_SWᵀ (a_p − g)`, and
+//! the magnetometer as heading only: the normalised field turned into the world by the
+//! predicted orientation must point along the field's horizontal direction (eq. 2.30).
+//! Jacobians: `∂y_ω/∂q̇ = R_SWᵀ J_ω` and `∂y_a/∂q̈ = R_SWᵀ J_p` analytically; `∂/∂q`
+//! and `∂y_a/∂q̇` by forward differences (one kinematics pass per tracked coordinate,
+//! shared by all sensors). Sensors are processed one at a time (sequential block
+//! updates, 7 rows each), each touching only the columns of the coordinates on its
+//! chain.
+//!
+//! **Foot contact** (thesis §4.1.2): heel, 1st and 5th metatarsal heads of a foot get
+//! zero-velocity and ground-height (z = `ground_height_m`) virtual measurements while
+//! the foot's own sensor says it rests: `‖y_ω‖ < contact_gyro_max` and
+//! `|‖y_a‖ − g| < contact_acc_max` for at least `contact_min_samples` samples in a row.
+//!
+//! **Range limits** (eq. 2.3): after every update the coordinates are clamped to the
+//! model's ranges.
+//!
+//! **Initialisation**: TRIAD (gravity from the accelerometer, north from the
+//! magnetometer) gives each sensor's orientation at the first sample; a Gauss–Newton
+//! fit of the tracked rotations to those orientations (four starting headings) gives
+//! `q₀`; rates zero. The pelvis' horizontal position is unobservable and starts at the
+//! origin (nothing downstream depends on it: the floor is flat and the moments are
+//! taken in the ankle-projected frame); its height puts the lowest contact point on the
+//! ground.
+//!
+//! **Smoothing**: an optional Rauch–Tung–Striebel backward pass over the stored
+//! predictions (offline data allows it; the thesis' forward EKF did not use it).
+//!
+//! **Health**: innovation statistics (mean normalised innovation squared per row kind),
+//! divergence (a non-finite state, the covariance' trace above a bound, a contact point
+//! more than 5 cm below the floor) and the samples affected, returned as data.
+
+pub mod pipeline;
+
+use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
+
+use crate::imu::{gravity, magnetic_field, ImuSignals, Placement, GRAVITY};
+use crate::model::motion::BodyMotion;
+use crate::model::{JointKind, Model, Poses};
+use crate::{Error, Result};
+
+/// Tracker settings (module doc).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerSettings {
+    /// Run the Rauch–Tung–Striebel backward pass.
+    pub smoother: bool,
+    /// White-jerk density of rotational coordinates, rad/s³/√Hz.
+    pub jerk_rotation: f64,
+    /// White-jerk density of the pelvis translations, m/s³/√Hz.
+    pub jerk_translation: f64,
+    /// Measurement standard deviations: gyroscope rad/s, accelerometer m/s², heading rad.
+    pub gyro_sd: f64,
+    pub acc_sd: f64,
+    pub heading_sd: f64,
+    /// Extra accelerometer noise per m/s² of predicted kinematic acceleration: the
+    /// accelerometer counts as an inclinometer where the segment barely accelerates.
+    pub acc_dynamic_fraction: f64,
+    /// Contact detection on the foot sensor.
+    pub contact_gyro_max: f64,
+    pub contact_acc_max: f64,
+    pub contact_min_samples: usize,
+    /// Contact virtual measurements: velocity sd (m/s), height sd (m), ground height (m).
+    pub contact_velocity_sd: f64,
+    pub contact_height_sd: f64,
+    pub ground_height_m: f64,
+    /// The knees and ankles: rigid hinges, soft (3 DoF with the extra ones held near 0),
+    /// or unconstrained (3 free DoF, thesis §4.2.4).
+    pub joints: JointModel,
+    /// Which foot points get the contact measurements.
+    pub contact_points: ContactPoints,
+    /// Clamp coordinates to the model's ranges (eq. 2.3).
+    pub range_limits: bool,
+}
+
+/// How the knees and ankles constrain the track.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JointModel {
+    /// The model's hinges, exactly.
+    Rigid,
+    /// Every joint 3-DoF, the extra DoFs measured as 0 with this standard deviation, rad.
+    Soft { sd_rad: f64 },
+    /// Every joint 3-DoF and free.
+    Unconstrained,
+}
+
+/// The points of a foot in contact that are held still and on the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactPoints {
+    /// Heel, 1st and 5th metatarsal heads (the thesis' three points).
+    HeelAndMetatarsals,
+    /// Their centroid only: holds the foot's place, leaves its orientation to the
+    /// sensors.
+    Centre,
+}
+
+impl Default for TrackerSettings {
+    fn default() -> Self {
+        TrackerSettings {
+            smoother: true,
+            jerk_rotation: 100.0,
+            jerk_translation: 20.0,
+            gyro_sd: 0.005,
+            acc_sd: 0.05,
+            heading_sd: 0.02,
+            acc_dynamic_fraction: 0.0,
+            contact_gyro_max: 1.0,
+            contact_acc_max: 2.0,
+            contact_min_samples: 4,
+            contact_velocity_sd: 0.02,
+            contact_height_sd: 0.005,
+            ground_height_m: 0.0,
+            joints: JointModel::Soft { sd_rad: 0.02 },
+            contact_points: ContactPoints::Centre,
+            range_limits: true,
+        }
+    }
+}
+
+impl TrackerSettings {
+    /// Checks every field; the error names it.
+    pub fn validate(&self) -> Result<()> {
+        let pos = [
+            ("tracker.jerk_rotation", self.jerk_rotation),
+            ("tracker.jerk_translation", self.jerk_translation),
+            ("tracker.gyro_sd", self.gyro_sd),
+            ("tracker.acc_sd", self.acc_sd),
+            ("tracker.heading_sd", self.heading_sd),
+            ("tracker.contact_gyro_max", self.contact_gyro_max),
+            ("tracker.contact_acc_max", self.contact_acc_max),
+            ("tracker.contact_velocity_sd", self.contact_velocity_sd),
+            ("tracker.contact_height_sd", self.contact_height_sd),
+        ];
+        for (f, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::setting(f, v, "must be a positive number"));
+            }
+        }
+        if !self.ground_height_m.is_finite() {
+            return Err(Error::setting(
+                "tracker.ground_height_m",
+                self.ground_height_m,
+                "must be finite",
+            ));
+        }
+        if self.contact_min_samples == 0 {
+            return Err(Error::setting(
+                "tracker.contact_min_samples",
+                0,
+                "must be at least 1",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How a track went: innovation statistics and divergence, per sample where it matters.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrackHealth {
+    /// Mean normalised innovation squared per row (≈ 1 for a consistent filter, ≪ 1 when
+    /// the stated measurement noise exceeds the real one): gyroscope and accelerometer
+    /// rows, heading rows, contact rows.
+    pub nis_inertial: f64,
+    pub nis_heading: f64,
+    pub nis_contact: f64,
+    /// The track is unusable (the reason says why).
+    pub diverged: bool,
+    pub reason: Option<String>,
+    /// Samples with a non-finite state or a covariance blow-up.
+    pub diverged_samples: Vec<usize>,
+    /// Samples where a contact point is more than 5 cm below the floor.
+    pub below_floor_samples: Vec<usize>,
+    /// Samples detected in contact, per foot (right, left).
+    pub contact_samples: [usize; 2],
+}
+
+/// A tracked trial.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Track {
+    /// All model coordinates per sample (locked ones at their fixed values).
+    pub q: Vec<Vec<f64>>,
+    pub health: TrackHealth,
+    /// Contact flags per foot per sample.
+    pub contact: [Vec<bool>; 2],
+}
+
+/// The three contact points of foot `s` (heel, 1st and 5th metatarsal heads) in the
+/// calcn frame, on the sole plane, scaled with the foot.
+pub fn foot_points(model: &Model, s: usize) -> Result<[Vector3<f64>; 3]> {
+    let k =
+        crate::dynamics::contact::foot_scale(model, s).map_err(|e| Error::Input(e.to_string()))?;
+    let m = if s == 0 { 1.0 } else { -1.0 };
+    let p = |x: f64, z: f64| {
+        crate::model::sole_point(model, s, Vector3::new(x * k, 0.0, z * k * m))
+            .map_err(|e| Error::Input(e.to_string()))
+    };
+    // MyoLeg's calcn frame: heel at x ≈ 0, MTP at x = 0.1788; medial −z on the right.
+    Ok([p(0.01, 0.005)?, p(0.17, -0.025)?, p(0.155, 0.045)?])
+}
+
+/// Contact flags of one foot from its sensor (module doc).
+pub fn detect_contact(
+    gyro: &[[f64; 3]],
+    acc: &[[f64; 3]],
+    settings: &TrackerSettings,
+) -> Vec<bool> {
+    let raw: Vec<bool> = gyro
+        .iter()
+        .zip(acc)
+        .map(|(w, a)| {
+            let wn = Vector3::from(*w).norm();
+            let an = Vector3::from(*a).norm();
+            wn < settings.contact_gyro_max && (an - GRAVITY).abs() < settings.contact_acc_max
+        })
+        .collect();
+    let mut out = vec![false; raw.len()];
+    let mut i = 0;
+    while i < raw.len() {
+        if raw[i] {
+            let mut j = i;
+            while j < raw.len() && raw[j] {
+                j += 1;
+            }
+            if j - i >= settings.contact_min_samples {
+                out[i..j].iter_mut().for_each(|v| *v = true);
+            }
+            i = j;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// What the measurement model predicts at one state.
+struct Prediction {
+    /// Per sensor: gyro, acc, and the heading of the measured field turned into the world.
+    gyro: Vec<Vector3<f64>>,
+    acc: Vec<Vector3<f64>>,
+    heading: Vec<f64>,
+    /// Per foot, per point: world position and velocity.
+    points: [Vec<(Vector3<f64>, Vector3<f64>)>; 2],
+}
+
+/// The measurement model on one model, sensor set and tracked coordinates.
+struct Evaluator<'a> {
+    model: &'a Model,
+    placements: &'a [Placement],
+    calcn: [usize; 2],
+    points: [Vec<Vector3<f64>>; 2],
+    needed: Vec<bool>,
+    /// Per sensor: the state coordinates (positions in `idx`) its chain depends on.
+    chain: Vec<Vec<usize>>,
+    /// Per foot: the same for the calcn.
+    foot_chain: [Vec<usize>; 2],
+}
+
+impl<'a> Evaluator<'a> {
+    fn new(
+        model: &'a Model,
+        placements: &'a [Placement],
+        idx: Vec<usize>,
+        which: ContactPoints,
+    ) -> Result<Self> {
+        let id = |n: &str| model.body_id(n).map_err(|e| Error::Input(e.to_string()));
+        let calcn = [id("calcn_r")?, id("calcn_l")?];
+        let pick = |s: usize| -> Result<Vec<Vector3<f64>>> {
+            let p = foot_points(model, s)?;
+            Ok(match which {
+                ContactPoints::HeelAndMetatarsals => p.to_vec(),
+                ContactPoints::Centre => vec![(p[0] + p[1] + p[2]) / 3.0],
+            })
+        };
+        let points = [pick(0)?, pick(1)?];
+        let mut needed = vec![false; model.bodies.len()];
+        let mark = |b: usize, needed: &mut Vec<bool>| {
+            let mut c = Some(b);
+            while let Some(x) = c {
+                needed[x] = true;
+                c = model.bodies[x].parent;
+            }
+        };
+        for p in placements {
+            mark(p.body, &mut needed);
+        }
+        for &c in &calcn {
+            mark(c, &mut needed);
+        }
+        let chain_of = |b: usize| -> Vec<usize> {
+            let coords: Vec<usize> = model
+                .chain_of(b)
+                .iter()
+                .filter_map(|&j| match &model.joints[j].drive {
+                    crate::model::JointDrive::Coordinate(c) => Some(*c),
+                    crate::model::JointDrive::Coupled { coord, .. } => Some(*coord),
+                    crate::model::JointDrive::Fixed(_) => None,
+                })
+                .collect();
+            idx.iter()
+                .enumerate()
+                .filter(|(_, c)| coords.contains(c))
+                .map(|(i, _)| i)
+                .collect()
+        };
+        let chain = placements.iter().map(|p| chain_of(p.body)).collect();
+        let foot_chain = [chain_of(calcn[0]), chain_of(calcn[1])];
+        Ok(Evaluator {
+            model,
+            placements,
+            calcn,
+            points,
+            needed,
+            chain,
+            foot_chain,
+        })
+    }
+
+    fn kinematics(&self, q: &[f64], qd: &[f64], qdd: &[f64]) -> (Poses, Vec<BodyMotion>) {
+        let poses = self.model.forward(q);
+        let m = self.model.motion(&poses, q, qd, qdd, Some(&self.needed));
+        (poses, m)
+    }
+
+    fn predict(&self, poses: &Poses, motion: &[BodyMotion], mag: &[Vector3<f64>]) -> Prediction {
+        let g = gravity();
+        let ns = self.placements.len();
+        let mut out = Prediction {
+            gyro: Vec::with_capacity(ns),
+            acc: Vec::with_capacity(ns),
+            heading: Vec::with_capacity(ns),
+            points: [
+                Vec::with_capacity(self.points[0].len()),
+                Vec::with_capacity(self.points[1].len()),
+            ],
+        };
+        for (i, pl) in self.placements.iter().enumerate() {
+            let h = &poses.body[pl.body];
+            let rsw = h.rotation * pl.rot;
+            let inv = rsw.inverse();
+            let p = h.translation.vector + h.rotation * pl.pos;
+            out.gyro.push(inv * motion[pl.body].omega);
+            out.acc
+                .push(inv * (motion[pl.body].point_acceleration(&p) - g));
+            let v = rsw * mag[i];
+            out.heading.push(v.y.atan2(v.x));
+        }
+        for f in 0..2 {
+            let b = self.calcn[f];
+            let h = &poses.body[b];
+            for (k, lp) in self.points[f].iter().enumerate() {
+                let p = h.translation.vector + h.rotation * lp;
+                let _ = k;
+                out.points[f].push((p, motion[b].point_velocity(&p)));
+            }
+        }
+        out
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI
+}
+
+/// The filter's state.
+struct Filter {
+    n: usize,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+}
+
+impl Filter {
+    /// `P ← F P Fᵀ + Q`, `x ← F x` for the constant-acceleration blocks.
+    fn predict(&mut self, t: f64, sigma: &[f64]) {
+        let n = self.n;
+        let x = &mut self.x;
+        for k in 0..n {
+            x[k] += t * x[n + k] + 0.5 * t * t * x[2 * n + k];
+            x[n + k] += t * x[2 * n + k];
+        }
+        let p = &mut self.p;
+        let nn = 3 * n;
+        // Rows: block 0 += T·block1 + T²/2·block2, then block 1 += T·block2.
+        for k in 0..n {
+            for c in 0..nn {
+                let v = p[(k, c)] + t * p[(n + k, c)] + 0.5 * t * t * p[(2 * n + k, c)];
+                p[(k, c)] = v;
+            }
+            for c in 0..nn {
+                let v = p[(n + k, c)] + t * p[(2 * n + k, c)];
+                p[(n + k, c)] = v;
+            }
+        }
+        // Columns, the same.
+        for k in 0..n {
+            for r in 0..nn {
+                let v = p[(r, k)] + t * p[(r, n + k)] + 0.5 * t * t * p[(r, 2 * n + k)];
+                p[(r, k)] = v;
+            }
+            for r in 0..nn {
+                let v = p[(r, n + k)] + t * p[(r, 2 * n + k)];
+                p[(r, n + k)] = v;
+            }
+        }
+        let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
+        for k in 0..n {
+            let s2 = sigma[k] * sigma[k];
+            let q = [
+                [t5 / 20.0, t4 / 8.0, t3 / 6.0],
+                [t4 / 8.0, t3 / 3.0, t2 / 2.0],
+                [t3 / 6.0, t2 / 2.0, t],
+            ];
+            for a in 0..3 {
+                for b in 0..3 {
+                    p[(a * n + k, b * n + k)] += s2 * q[a][b];
+                }
+            }
+        }
+    }
+
+    /// A block update with rows `h` (m × 3n, nonzero only in `cols`), residual `r`
+    /// and noise variances `var`. Returns the normalised innovation squared, or `None`
+    /// when the innovation covariance is not positive definite.
+    fn update(
+        &mut self,
+        h: &DMatrix<f64>,
+        cols: &[usize],
+        r: &DVector<f64>,
+        var: &[f64],
+        x_bar: &DVector<f64>,
+    ) -> Option<f64> {
+        let m = h.nrows();
+        let nn = self.x.len();
+        let hc = h.select_columns(cols);
+        // The rows were linearised at `x_bar`; earlier blocks of this sample moved the
+        // state: r ← r − H (x − x̄), so the blocks together equal one joint update.
+        let mut r = r.clone();
+        for (ci, &c) in cols.iter().enumerate() {
+            let d = self.x[c] - x_bar[c];
+            if d != 0.0 {
+                for i in 0..m {
+                    r[i] -= hc[(i, ci)] * d;
+                }
+            }
+        }
+        let r = &r;
+        // P Hᵀ over the used columns: (3n × c)(c × m).
+        let pc = self.p.select_columns(cols);
+        let pht = &pc * hc.transpose();
+        let mut s = DMatrix::zeros(m, m);
+        for (ci, &c) in cols.iter().enumerate() {
+            for i in 0..m {
+                let hv = hc[(i, ci)];
+                if hv != 0.0 {
+                    for j in 0..m {
+                        s[(i, j)] += hv * pht[(c, j)];
+                    }
+                }
+            }
+        }
+        for i in 0..m {
+            s[(i, i)] += var[i];
+        }
+        let chol = s.cholesky()?;
+        let sinv_r = chol.solve(r);
+        let nis = r.dot(&sinv_r);
+        // K = P Hᵀ S⁻¹ ; x += K r ; P −= K (P Hᵀ)ᵀ.
+        let kt = chol.solve(&pht.transpose()); // m × 3n = S⁻¹ H P
+        self.x += &pht * &sinv_r;
+        // P −= P Hᵀ S⁻¹ H P (symmetric).
+        self.p.gemm(-1.0, &pht, &kt, 1.0);
+        debug_assert_eq!(self.p.nrows(), nn);
+        Some(nis)
+    }
+}
+
+/// Tracks `signals` of sensors at `placements` (the nominal ones) on `model`.
+/// `locked[k]` holds coordinate `k` at `fixed[k]` (not tracked).
+pub fn track(
+    model: &Model,
+    placements: &[Placement],
+    signals: &ImuSignals,
+    locked: &[bool],
+    fixed: &[f64],
+    settings: &TrackerSettings,
+) -> Result<Track> {
+    settings.validate()?;
+    let nq = model.nq();
+    if locked.len() != nq || fixed.len() != nq {
+        return Err(Error::Input(format!(
+            "tracking: locked/fixed need {nq} entries, got {}/{}",
+            locked.len(),
+            fixed.len()
+        )));
+    }
+    if settings.joints != JointModel::Rigid {
+        let (tm, added) = with_extra_dofs(model)?;
+        let mut locked = locked.to_vec();
+        let mut fixed = fixed.to_vec();
+        locked.resize(tm.nq(), false);
+        fixed.resize(tm.nq(), 0.0);
+        let mut t = track_on(&tm, placements, signals, &locked, &fixed, &added, settings)?;
+        for q in &mut t.q {
+            q.truncate(nq);
+        }
+        return Ok(t);
+    }
+    track_on(model, placements, signals, locked, fixed, &[], settings)
+}
+
+/// The extra rotational degrees of freedom of the soft and unconstrained joints: at each
+/// knee two hinges about the tibia's x and y axes (ab/adduction and axial rotation
+/// besides the flexion hinge), at each ankle complex one hinge about the common normal of
+/// the ankle and subtalar axes, all at the joint centre and applied before the joint's own
+/// hinges. Their coordinates follow the model's (whose indices do not change); returned
+/// with the model.
+pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
+    use crate::model::{Coordinate, Joint, JointDrive};
+    let id = |m: &Model, n: &str| m.body_id(n).map_err(|e| Error::Input(e.to_string()));
+    let mut m = model.clone();
+    let mut added = Vec::new();
+    for s in ["r", "l"] {
+        let tibia = id(&m, &format!("tibia_{s}"))?;
+        let talus = id(&m, &format!("talus_{s}"))?;
+        let calcn = id(&m, &format!("calcn_{s}"))?;
+        let axis_of = |m: &Model, body: usize, kind_name: &str| -> Result<Vector3<f64>> {
+            m.bodies[body]
+                .joints
+                .iter()
+                .map(|&j| &m.joints[j])
+                .find(|j| j.name.starts_with(kind_name))
+                .map(|j| j.axis)
+                .ok_or_else(|| {
+                    Error::Input(format!(
+                        "tracking: no {kind_name} joint on {}",
+                        m.bodies[body].name
+                    ))
+                })
+        };
+        // Ankle axis in the talus frame; the subtalar axis in the calcn frame, which at zero
+        // angles differs from the talus frame only by the calcn's fixed rotation.
+        let ankle = axis_of(&m, talus, "ankle_angle")?;
+        let sub = m.bodies[calcn].quat * axis_of(&m, calcn, "subtalar_angle")?;
+        let normal = ankle
+            .cross(&sub)
+            .try_normalize(1e-6)
+            .ok_or_else(|| Error::Input("tracking: ankle and subtalar axes are parallel".into()))?;
+        let extra = [
+            (tibia, format!("knee_adduction_{s}"), Vector3::x()),
+            (tibia, format!("knee_rotation_{s}"), Vector3::y()),
+            (talus, format!("ankle_third_{s}"), normal),
+        ];
+        for (body, name, axis) in extra {
+            let c = m.coords.len();
+            let j = m.joints.len();
+            m.joints.push(Joint {
+                name: name.clone(),
+                body,
+                kind: JointKind::Hinge,
+                axis,
+                pos: Vector3::zeros(),
+                range: Some((-0.5, 0.5)),
+                drive: JointDrive::Coordinate(c),
+            });
+            m.coords.push(Coordinate {
+                name,
+                joint: j,
+                kind: JointKind::Hinge,
+                range: (-0.5, 0.5),
+            });
+            m.bodies[body].joints.insert(0, j);
+            added.push(c);
+        }
+    }
+    m.reindex();
+    Ok((m, added))
+}
+
+/// [`track`] on the tracking model; `laxity` lists the soft-joint coordinates.
+fn track_on(
+    model: &Model,
+    placements: &[Placement],
+    signals: &ImuSignals,
+    locked: &[bool],
+    fixed: &[f64],
+    laxity: &[usize],
+    settings: &TrackerSettings,
+) -> Result<Track> {
+    let nq = model.nq();
+    if signals.names.len() != placements.len()
+        || signals.gyro.len() != placements.len()
+        || signals.acc.len() != placements.len()
+        || signals.mag.len() != placements.len()
+    {
+        return Err(Error::Input(format!(
+            "tracking: {} sensors placed, signals of {}",
+            placements.len(),
+            signals.names.len()
+        )));
+    }
+    let ns = signals.n_samples();
+    if ns < 2 {
+        return Err(Error::Input(format!(
+            "tracking needs ≥ 2 samples, got {ns}"
+        )));
+    }
+    for (i, name) in signals.names.iter().enumerate() {
+        if signals.gyro[i].len() != ns || signals.acc[i].len() != ns || signals.mag[i].len() != ns {
+            return Err(Error::Input(format!(
+                "tracking: sensor {name} has series of different lengths"
+            )));
+        }
+        for (kind, series) in [
+            ("gyroscope", &signals.gyro[i]),
+            ("accelerometer", &signals.acc[i]),
+            ("magnetometer", &signals.mag[i]),
+        ] {
+            if let Some(k) = series.iter().position(|v| v.iter().any(|x| !x.is_finite())) {
+                return Err(Error::Input(format!(
+                    "tracking: sensor {name}: {kind} sample {k} is not finite"
+                )));
+            }
+        }
+    }
+    let foot_sensor = |s: &str| signals.names.iter().position(|n| n == s);
+    let contact: [Vec<bool>; 2] = [
+        foot_sensor("foot_r")
+            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], settings))
+            .unwrap_or_else(|| vec![false; ns]),
+        foot_sensor("foot_l")
+            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], settings))
+            .unwrap_or_else(|| vec![false; ns]),
+    ];
+
+    let idx: Vec<usize> = (0..nq).filter(|&k| !locked[k]).collect();
+    let n = idx.len();
+    let ev = Evaluator::new(model, placements, idx.clone(), settings.contact_points)?;
+    let is_trans: Vec<bool> = idx
+        .iter()
+        .map(|&k| model.coords[k].kind == JointKind::Slide)
+        .collect();
+    let sigma: Vec<f64> = is_trans
+        .iter()
+        .map(|&t| {
+            if t {
+                settings.jerk_translation
+            } else {
+                settings.jerk_rotation
+            }
+        })
+        .collect();
+    let (lo, hi) = model.bounds();
+    let dt = 1.0 / signals.rate_hz;
+
+    // Normalised measured field per sensor per sample.
+    let mag_unit = |i: usize, k: usize| {
+        let v = Vector3::from(signals.mag[i][k]);
+        let nv = v.norm();
+        if nv > 0.0 {
+            v / nv
+        } else {
+            v
+        }
+    };
+
+    // Initial state.
+    let q0 = initial_pose(model, placements, signals, &idx, fixed, &ev, settings)?;
+    let mut f = Filter {
+        n,
+        x: DVector::zeros(3 * n),
+        p: DMatrix::zeros(3 * n, 3 * n),
+    };
+    for (i, &k) in idx.iter().enumerate() {
+        f.x[i] = q0[k];
+        let (sq, sv, sa) = if is_trans[i] {
+            (0.05, 2.0, 10.0)
+        } else {
+            (0.1, 3.0, 30.0)
+        };
+        f.p[(i, i)] = sq * sq;
+        f.p[(n + i, n + i)] = sv * sv;
+        f.p[(2 * n + i, 2 * n + i)] = sa * sa;
+    }
+    let horizontal: Vec<usize> = ["pelvis_tx", "pelvis_ty"]
+        .iter()
+        .filter_map(|c| model.coord_id(c).ok())
+        .filter_map(|c| idx.iter().position(|&k| k == c))
+        .collect();
+    for &i in &horizontal {
+        f.p[(i, i)] = 1.0;
+    }
+
+    let smoother = settings.smoother;
+    let mut store_pred: Vec<(DVector<f64>, DMatrix<f64>)> = Vec::new();
+    let mut store_filt: Vec<(DVector<f64>, DMatrix<f64>)> = Vec::new();
+    let mut health = TrackHealth {
+        contact_samples: [
+            contact[0].iter().filter(|&&c| c).count(),
+            contact[1].iter().filter(|&&c| c).count(),
+        ],
+        ..TrackHealth::default()
+    };
+    let mut nis_sum = [0.0f64; 4];
+    let mut nis_rows = [0usize; 4];
+    let mut full = fixed.to_vec();
+    let mut full_d = vec![0.0; nq];
+    let mut full_dd = vec![0.0; nq];
+    let eps = 1e-6;
+    let trace_max = 1e8;
+
+    for k in 0..ns {
+        if k > 0 {
+            f.predict(dt, &sigma);
+        }
+        if smoother {
+            store_pred.push((f.x.clone(), f.p.clone()));
+        }
+        let mag: Vec<Vector3<f64>> = (0..placements.len()).map(|i| mag_unit(i, k)).collect();
+        // State → full coordinate vectors.
+        let load = |x: &DVector<f64>, q: &mut [f64], qd: &mut [f64], qdd: &mut [f64]| {
+            for (i, &c) in idx.iter().enumerate() {
+                q[c] = x[i];
+                qd[c] = x[n + i];
+                qdd[c] = x[2 * n + i];
+            }
+        };
+        load(&f.x, &mut full, &mut full_d, &mut full_dd);
+        let x_bar = f.x.clone();
+        let (poses, motion) = ev.kinematics(&full, &full_d, &full_dd);
+        let base = ev.predict(&poses, &motion, &mag);
+        // Numeric ∂/∂q (all outputs) and ∂/∂q̇ (accelerations, contact velocities).
+        let mut dq: Vec<Prediction> = Vec::with_capacity(n);
+        let mut dqd: Vec<Prediction> = Vec::with_capacity(n);
+        for i in 0..n {
+            let c = idx[i];
+            let save = full[c];
+            full[c] = save + eps;
+            let (pp, mm) = ev.kinematics(&full, &full_d, &full_dd);
+            dq.push(ev.predict(&pp, &mm, &mag));
+            full[c] = save;
+            let saved = full_d[c];
+            full_d[c] = saved + eps;
+            let mm = model.motion(&poses, &full, &full_d, &full_dd, Some(&ev.needed));
+            dqd.push(ev.predict(&poses, &mm, &mag));
+            full_d[c] = saved;
+        }
+        // Sensor by sensor.
+        for s in 0..placements.len() {
+            let pl = &placements[s];
+            let chain = &ev.chain[s];
+            let rsw = poses.body[pl.body].rotation * pl.rot;
+            let inv = rsw.inverse().to_rotation_matrix();
+            let jw = model.angular_jacobian(&poses, pl.body);
+            let jp = model.point_jacobian(&poses, pl.body, &pl.pos);
+            let mut h = DMatrix::zeros(7, 3 * n);
+            let mut cols = Vec::with_capacity(3 * chain.len());
+            for &i in chain {
+                cols.extend([i, n + i, 2 * n + i]);
+                let c = idx[i];
+                let wc = inv.matrix() * Vector3::new(jw[(0, c)], jw[(1, c)], jw[(2, c)]);
+                let pc = inv.matrix() * Vector3::new(jp[(0, c)], jp[(1, c)], jp[(2, c)]);
+                let dg = (dq[i].gyro[s] - base.gyro[s]) / eps;
+                let da = (dq[i].acc[s] - base.acc[s]) / eps;
+                let dad = (dqd[i].acc[s] - base.acc[s]) / eps;
+                let dh = wrap(dq[i].heading[s] - base.heading[s]) / eps;
+                for r in 0..3 {
+                    h[(r, i)] = dg[r];
+                    h[(r, n + i)] = wc[r];
+                    h[(3 + r, i)] = da[r];
+                    h[(3 + r, n + i)] = dad[r];
+                    h[(3 + r, 2 * n + i)] = pc[r];
+                }
+                h[(6, i)] = dh;
+            }
+            cols.sort_unstable();
+            let yw = Vector3::from(signals.gyro[s][k]);
+            let ya = Vector3::from(signals.acc[s][k]);
+            let want_heading = magnetic_field().y.atan2(magnetic_field().x);
+            let mut r = DVector::zeros(7);
+            for i in 0..3 {
+                r[i] = yw[i] - base.gyro[s][i];
+                r[3 + i] = ya[i] - base.acc[s][i];
+            }
+            r[6] = wrap(want_heading - base.heading[s]);
+            // The accelerometer as an inclinometer first: its noise grows with the
+            // predicted kinematic acceleration (module doc).
+            let a_kin = (rsw * base.acc[s] + gravity()).norm();
+            let va = settings.acc_sd.powi(2) + (settings.acc_dynamic_fraction * a_kin).powi(2);
+            let var = [
+                settings.gyro_sd.powi(2),
+                settings.gyro_sd.powi(2),
+                settings.gyro_sd.powi(2),
+                va,
+                va,
+                va,
+                settings.heading_sd.powi(2),
+            ];
+            // The gyroscope and accelerometer rows as one block, then the heading row
+            // alone, each with its own innovation statistics.
+            let h6 = h.rows(0, 6).into_owned();
+            let r6 = r.rows(0, 6).into_owned();
+            match f.update(&h6, &cols, &r6, &var[..6], &x_bar) {
+                Some(nis) => {
+                    nis_sum[0] += nis;
+                    nis_rows[0] += 6;
+                }
+                None => health.diverged_samples.push(k),
+            }
+            let h1 = h.rows(6, 1).into_owned();
+            let r1 = r.rows(6, 1).into_owned();
+            match f.update(&h1, &cols, &r1, &var[6..], &x_bar) {
+                Some(nis) => {
+                    nis_sum[2] += nis;
+                    nis_rows[2] += 1;
+                }
+                None => health.diverged_samples.push(k),
+            }
+            // Sensors of one sample share the linearisation point (the predicted state);
+            // each block's residual is taken there too, so the blocks act as one update.
+        }
+        // Contact.
+        for foot in 0..2 {
+            if !contact[foot][k] {
+                continue;
+            }
+            let chain = &ev.foot_chain[foot];
+            let b = ev.calcn[foot];
+            let rows = 4 * ev.points[foot].len();
+            let mut h = DMatrix::zeros(rows, 3 * n);
+            let mut r = DVector::zeros(rows);
+            let mut var = Vec::with_capacity(rows);
+            let mut cols = Vec::with_capacity(2 * chain.len());
+            for &i in chain {
+                cols.extend([i, n + i]);
+            }
+            cols.sort_unstable();
+            for (pi, lp) in ev.points[foot].iter().enumerate() {
+                let jp = model.point_jacobian(&poses, b, lp);
+                let (p, v) = base.points[foot][pi];
+                for &i in chain {
+                    let c = idx[i];
+                    for a in 0..3 {
+                        h[(4 * pi + a, n + i)] = jp[(a, c)];
+                    }
+                    h[(4 * pi + 3, i)] = jp[(2, c)];
+                }
+                for a in 0..3 {
+                    r[4 * pi + a] = -v[a];
+                    var.push(settings.contact_velocity_sd.powi(2));
+                }
+                r[4 * pi + 3] = settings.ground_height_m - p.z;
+                var.push(settings.contact_height_sd.powi(2));
+            }
+            match f.update(&h, &cols, &r, &var, &x_bar) {
+                Some(nis) => {
+                    nis_sum[3] += nis;
+                    nis_rows[3] += rows;
+                }
+                None => health.diverged_samples.push(k),
+            }
+        }
+        // Soft joints: each extra DoF is measured as 0 (the thesis' joint constraints as
+        // virtual measurements, eq. 2.2 with its noise); unconstrained: no such rows.
+        if let (false, JointModel::Soft { sd_rad }) = (laxity.is_empty(), settings.joints) {
+            let rows: Vec<usize> = laxity
+                .iter()
+                .filter_map(|c| idx.iter().position(|k| k == c))
+                .collect();
+            let mut h = DMatrix::zeros(rows.len(), 3 * n);
+            let mut r = DVector::zeros(rows.len());
+            for (a, &i) in rows.iter().enumerate() {
+                h[(a, i)] = 1.0;
+                r[a] = -x_bar[i];
+            }
+            let var = vec![sd_rad.powi(2); rows.len()];
+            let mut cols = rows.clone();
+            cols.sort_unstable();
+            if f.update(&h, &cols, &r, &var, &x_bar).is_none() {
+                health.diverged_samples.push(k);
+            }
+        }
+        if settings.range_limits {
+            for (i, &c) in idx.iter().enumerate() {
+                f.x[i] = f.x[i].clamp(lo[c], hi[c]);
+            }
+        }
+        // Health.
+        let finite = f.x.iter().all(|v| v.is_finite());
+        let trace: f64 = (0..3 * n).map(|i| f.p[(i, i)]).sum();
+        if !finite || !trace.is_finite() || trace > trace_max {
+            health.diverged_samples.push(k);
+            if !health.diverged {
+                health.diverged = true;
+                health.reason = Some(if finite {
+                    format!("covariance blew up at sample {k} (trace {trace:.3e})")
+                } else {
+                    format!("non-finite state at sample {k}")
+                });
+            }
+            if !finite {
+                break;
+            }
+        }
+        // Symmetrise.
+        if k % 16 == 0 {
+            let pt = f.p.transpose();
+            f.p = (&f.p + pt) * 0.5;
+        }
+        // The smoother needs the filtered covariances; a forward track only the means.
+        let p_keep = if smoother {
+            f.p.clone()
+        } else {
+            DMatrix::zeros(0, 0)
+        };
+        store_filt.push((f.x.clone(), p_keep));
+    }
+    for (j, s) in nis_sum.iter().enumerate() {
+        let v = if nis_rows[j] > 0 {
+            s / nis_rows[j] as f64
+        } else {
+            0.0
+        };
+        match j {
+            0 => health.nis_inertial = v,
+            2 => health.nis_heading = v,
+            3 => health.nis_contact = v,
+            _ => {}
+        }
+    }
+    let mut states: Vec<DVector<f64>> = store_filt.iter().map(|(x, _)| x.clone()).collect();
+    if smoother && !health.diverged && states.len() == ns {
+        rts(&mut states, &store_pred, &store_filt, n, dt)?;
+        if settings.range_limits {
+            for x in &mut states {
+                for (i, &c) in idx.iter().enumerate() {
+                    x[i] = x[i].clamp(lo[c], hi[c]);
+                }
+            }
+        }
+    }
+    let mut q_out = Vec::with_capacity(ns);
+    for x in &states {
+        let mut q = fixed.to_vec();
+        for (i, &c) in idx.iter().enumerate() {
+            q[c] = x[i];
+        }
+        q_out.push(q);
+    }
+    // A track that stopped early (non-finite state) is padded with its last good pose,
+    // marked diverged.
+    while q_out.len() < ns {
+        let last = q_out.last().cloned().unwrap_or_else(|| fixed.to_vec());
+        q_out.push(last);
+    }
+    for (k, q) in q_out.iter().enumerate() {
+        let poses = model.forward(q);
+        let low = (0..2).any(|foot| {
+            ev.points[foot].iter().any(|lp| {
+                model.point_world(&poses, ev.calcn[foot], lp).z < settings.ground_height_m - 0.05
+            })
+        });
+        if low {
+            health.below_floor_samples.push(k);
+        }
+    }
+    if !health.diverged && health.below_floor_samples.len() * 10 > ns {
+        health.diverged = true;
+        health.reason = Some(format!(
+            "a foot is more than 5 cm below the floor in {} of {ns} samples",
+            health.below_floor_samples.len()
+        ));
+    }
+    health.diverged_samples.sort_unstable();
+    health.diverged_samples.dedup();
+    Ok(Track {
+        q: q_out,
+        health,
+        contact,
+    })
+}
+
+/// Rauch–Tung–Striebel backward pass over the states (covariances not smoothed: only the
+/// mean is needed downstream).
+fn rts(
+    states: &mut [DVector<f64>],
+    pred: &[(DVector<f64>, DMatrix<f64>)],
+    filt: &[(DVector<f64>, DMatrix<f64>)],
+    n: usize,
+    t: f64,
+) -> Result<()> {
+    let ns = states.len();
+    for k in (0..ns - 1).rev() {
+        let (xp, pp) = &pred[k + 1];
+        let pf = &filt[k].1;
+        // F P_f: rows as in the prediction.
+        let mut fp = pf.clone();
+        let nn = 3 * n;
+        for i in 0..n {
+            for c in 0..nn {
+                fp[(i, c)] = pf[(i, c)] + t * pf[(n + i, c)] + 0.5 * t * t * pf[(2 * n + i, c)];
+                fp[(n + i, c)] = pf[(n + i, c)] + t * pf[(2 * n + i, c)];
+            }
+        }
+        // C = P_f Fᵀ P_p⁻¹ → Cᵀ = P_p⁻¹ (F P_f).
+        let chol = pp.clone().cholesky().ok_or_else(|| {
+            Error::Input(format!(
+                "smoother: predicted covariance at sample {} is not positive definite",
+                k + 1
+            ))
+        })?;
+        let ct = chol.solve(&fp);
+        let d = &states[k + 1] - xp;
+        let corr = ct.transpose() * d;
+        states[k] += corr;
+    }
+    Ok(())
+}
+
+/// TRIAD: the sensor's world orientation from its accelerometer (up) and magnetometer.
+pub fn triad(acc: [f64; 3], mag: [f64; 3]) -> Option<UnitQuaternion<f64>> {
+    let up_s = Vector3::from(acc).try_normalize(1e-9)?;
+    let m_s = Vector3::from(mag).try_normalize(1e-9)?;
+    let up_w = Vector3::z();
+    let m_w = magnetic_field();
+    let frame = |a: Vector3<f64>, b: Vector3<f64>| -> Option<Matrix3<f64>> {
+        let t2 = a.cross(&b).try_normalize(1e-9)?;
+        let t3 = a.cross(&t2);
+        Some(Matrix3::from_columns(&[a, t2, t3]))
+    };
+    let w = frame(up_w, m_w)?;
+    let s = frame(up_s, m_s)?;
+    let r = w * s.transpose();
+    Some(UnitQuaternion::from_matrix(&r))
+}
+
+/// `q₀` from TRIAD orientations (module doc).
+fn initial_pose(
+    model: &Model,
+    placements: &[Placement],
+    signals: &ImuSignals,
+    idx: &[usize],
+    fixed: &[f64],
+    ev: &Evaluator,
+    settings: &TrackerSettings,
+) -> Result<Vec<f64>> {
+    let targets: Vec<UnitQuaternion<f64>> = placements
+        .iter()
+        .enumerate()
+        .map(|(i, pl)| {
+            triad(signals.acc[i][0], signals.mag[i][0])
+                .map(|rsw| rsw * pl.rot.inverse())
+                .ok_or_else(|| {
+                    Error::Input(format!(
+                        "tracking: sensor {}: no TRIAD orientation at the first sample (zero or parallel accelerometer and magnetometer)",
+                        pl.name
+                    ))
+                })
+        })
+        .collect::<Result<_>>()?;
+    let rot: Vec<usize> = idx
+        .iter()
+        .copied()
+        .filter(|&c| model.coords[c].kind == JointKind::Hinge)
+        .collect();
+    let (lo, hi) = model.bounds();
+    let cost_and_fit = |q: &mut Vec<f64>| -> f64 {
+        let mut cost = 0.0;
+        for _ in 0..30 {
+            let poses = model.forward(q);
+            let m = 3 * placements.len();
+            let mut j = DMatrix::zeros(m, rot.len());
+            let mut e = DVector::zeros(m);
+            cost = 0.0;
+            for (i, pl) in placements.iter().enumerate() {
+                let cur = poses.body[pl.body].rotation;
+                let err = (targets[i] * cur.inverse()).scaled_axis();
+                cost += err.norm_squared();
+                let jw = model.angular_jacobian(&poses, pl.body);
+                for (a, &c) in rot.iter().enumerate() {
+                    for r in 0..3 {
+                        j[(3 * i + r, a)] = jw[(r, c)];
+                    }
+                }
+                for r in 0..3 {
+                    e[3 * i + r] = err[r];
+                }
+            }
+            let jt = j.transpose();
+            let a = &jt * &j + DMatrix::identity(rot.len(), rot.len()) * 1e-6;
+            let Some(ch) = a.cholesky() else { break };
+            let step = ch.solve(&(&jt * &e));
+            for (a, &c) in rot.iter().enumerate() {
+                q[c] = (q[c] + step[a]).clamp(lo[c], hi[c]);
+            }
+            if step.norm() < 1e-10 {
+                break;
+            }
+        }
+        cost
+    };
+    let heading = model.coord_id("pelvis_rotation").ok();
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for start in 0..4 {
+        let mut q = fixed.to_vec();
+        for &c in idx {
+            q[c] = 0.0f64.clamp(lo[c], hi[c]);
+        }
+        if let Some(h) = heading {
+            q[h] = start as f64 * std::f64::consts::FRAC_PI_2 - std::f64::consts::PI;
+        }
+        let cost = cost_and_fit(&mut q);
+        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            best = Some((cost, q));
+        }
+    }
+    let mut q = best.map(|(_, q)| q).unwrap_or_else(|| fixed.to_vec());
+    // Height: the lowest contact point on the ground.
+    if let Ok(tz) = model.coord_id("pelvis_tz") {
+        let poses = model.forward(&q);
+        let low = (0..2)
+            .flat_map(|f| ev.points[f].iter().map(move |lp| (f, *lp)))
+            .map(|(f, lp)| model.point_world(&poses, ev.calcn[f], &lp).z)
+            .fold(f64::INFINITY, f64::min);
+        if low.is_finite() {
+            q[tz] += settings.ground_height_m - low;
+        }
+    }
+    Ok(q)
+}
