@@ -1151,3 +1151,6 @@ fn initial_pose(
     }
     Ok(q)
 }
+
+#[cfg(test)]
+mod tests;

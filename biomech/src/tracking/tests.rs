@@ -1,0 +1,179 @@
+use super::pipeline::{simulate_and_track, ImuSetup, Tracked};
+use super::*;
+use crate::imu::{self, Configuration, I2sError, SensorNoise};
+use crate::testdata::bundled;
+
+/// Joint coordinates the tracker is judged on.
+const JOINT_DOFS: [&str; 6] = [
+    "hip_flexion",
+    "hip_adduction",
+    "hip_rotation",
+    "knee_angle",
+    "ankle_angle",
+    "subtalar_angle",
+];
+
+fn setup(config: Configuration) -> ImuSetup {
+    ImuSetup::new(config, &crate::ik::IkSettings::default())
+}
+
+fn run(config: Configuration, errors: &[(&str, I2sError)], seed: u64) -> Tracked {
+    let errs: Vec<(String, I2sError)> = errors.iter().map(|(n, e)| (n.to_string(), *e)).collect();
+    simulate_and_track(bundled(), &setup(config), &errs, seed).unwrap()
+}
+
+/// Mean tracked − reference of coordinate `name`, degrees.
+fn mean_offset(t: &Tracked, name: &str) -> f64 {
+    let data = bundled();
+    let k = data.reference.model.coord_id(name).unwrap();
+    let r = &data.reference.ik.q_filtered;
+    t.q_filtered
+        .iter()
+        .zip(r)
+        .map(|(a, b)| a[k] - b[k])
+        .sum::<f64>()
+        .to_degrees()
+        / r.len() as f64
+}
+
+fn rmse(t: &Tracked, name: &str) -> f64 {
+    let data = bundled();
+    let k = data.reference.model.coord_id(name).unwrap();
+    let r = &data.reference.ik.q_filtered;
+    (t.q_filtered
+        .iter()
+        .zip(r)
+        .map(|(a, b)| (a[k] - b[k]).powi(2))
+        .sum::<f64>()
+        / r.len() as f64)
+        .sqrt()
+        .to_degrees()
+}
+
+/// Error-free placement with the MTi-1 noise on the bundled walk: every hip, knee,
+/// ankle and subtalar DoF within 1° RMSE of the marker-based reference (after the
+/// downstream 5 Hz filter, which alone costs up to 0.55° here: the reference is filtered
+/// already), in both configurations; healthy tracks.
+#[test]
+fn error_free_track_is_within_one_degree() {
+    for config in [Configuration::Anterior, Configuration::Lateral] {
+        let t = run(config, &[], 11);
+        assert!(!t.health.diverged, "{:?}", t.health);
+        assert_eq!(t.sensors.len(), 8, "full-body trial: a HAT sensor too");
+        for dof in JOINT_DOFS {
+            for s in ["r", "l"] {
+                let name = format!("{dof}_{s}");
+                let e = rmse(&t, &name);
+                assert!(e < 1.0, "{}: {name} RMSE {e:.2}°", config.name());
+            }
+        }
+        assert!(t.health.contact_samples[0] > 50 && t.health.contact_samples[1] > 50);
+    }
+}
+
+/// Thesis §4.2.3 on the bundled walk, 10° errors on the right shank sensor.
+/// - θ_lat on an *anterior* sensor (about the anterior normal: a frontal-plane tilt the
+///   knee hinge cannot take): knee flexion moves < 3°; its frontal-plane effect (hip
+///   adduction, subtalar angle) stays below the lateral case's sagittal effect.
+/// - θ_lat on a *lateral* sensor (about the lateral normal, nearly the knee and ankle
+///   axes): the error passes into the leg's sagittal angles, mostly at the ankle with
+///   MyoLeg's coupled knee (see the module doc of [`super`]): |Δknee| + |Δankle| ≥ 8°.
+/// - θ_seg on either sensor: knee flexion moves < 2°.
+#[test]
+fn shank_errors_reach_the_kinematics_as_the_thesis_found() {
+    let lat = I2sError::from_degrees(0.0, 10.0);
+    let seg = I2sError::from_degrees(10.0, 0.0);
+    let a = run(Configuration::Anterior, &[("shank_r", lat)], 11);
+    let l = run(Configuration::Lateral, &[("shank_r", lat)], 11);
+    let (ak, aa, as_) = (
+        mean_offset(&a, "knee_angle_r"),
+        mean_offset(&a, "hip_adduction_r"),
+        mean_offset(&a, "subtalar_angle_r"),
+    );
+    let (lk, la) = (
+        mean_offset(&l, "knee_angle_r"),
+        mean_offset(&l, "ankle_angle_r"),
+    );
+    println!(
+        "anterior θ_lat 10°: knee {ak:.2}°, hip adduction {aa:.2}°, subtalar {as_:.2}°; lateral θ_lat 10°: knee {lk:.2}°, ankle {la:.2}°"
+    );
+    assert!(ak.abs() < 3.0, "anterior θ_lat: knee {ak:.2}°");
+    assert!(
+        lk.abs() + la.abs() >= 8.0,
+        "lateral θ_lat: knee {lk:.2}°, ankle {la:.2}°"
+    );
+    assert!(aa.abs().max(as_.abs()) < lk.abs() + la.abs());
+    for config in [Configuration::Anterior, Configuration::Lateral] {
+        let t = run(config, &[("shank_r", seg)], 11);
+        let k = mean_offset(&t, "knee_angle_r");
+        println!("{} θ_seg 10°: knee {k:.2}°", config.name());
+        assert!(k.abs() < 2.0, "{} θ_seg: knee {k:.2}°", config.name());
+    }
+}
+
+/// Same seed: bit-identical signals and tracked coordinates; another seed: other noise
+/// and another track.
+#[test]
+fn tracking_is_deterministic_per_seed() {
+    let a = run(Configuration::Lateral, &[], 5);
+    let b = run(Configuration::Lateral, &[], 5);
+    let c = run(Configuration::Lateral, &[], 6);
+    assert_eq!(a.q, b.q);
+    assert_eq!(a.q_filtered, b.q_filtered);
+    assert_ne!(a.q, c.q);
+}
+
+/// TRIAD of exact static readings gives the sensor's orientation back.
+#[test]
+fn triad_recovers_a_static_orientation() {
+    let r = UnitQuaternion::from_euler_angles(0.3, -0.7, 2.1);
+    let acc = r.inverse() * Vector3::new(0.0, 0.0, GRAVITY);
+    let mag = r.inverse() * magnetic_field();
+    let got = triad([acc.x, acc.y, acc.z], [mag.x, mag.y, mag.z]).unwrap();
+    assert!(got.angle_to(&r) < 1e-9);
+    assert!(triad([0.0; 3], [1.0, 0.0, 0.0]).is_none());
+}
+
+/// Bad signals: a NaN names the sensor and sample; garbage (the accelerometers of the
+/// wrong sensors) ends as a track with health, never a panic.
+#[test]
+fn bad_signals_are_errors_or_health() {
+    let data = bundled();
+    let model = &data.reference.model;
+    let ms = imu::mounts(model, Configuration::Anterior, true).unwrap();
+    let pl: Vec<Placement> = ms
+        .iter()
+        .map(|m| m.placement(I2sError::default()))
+        .collect();
+    let rate = data.trial.marker_rate_hz;
+    let mut sig = imu::simulate(
+        model,
+        &data.reference.ik.q_filtered,
+        rate,
+        &pl,
+        rate,
+        &SensorNoise::xsens_mti1(),
+        1,
+    )
+    .unwrap();
+    let nq = model.nq();
+    let s = TrackerSettings::default();
+    let mut bad = sig.clone();
+    bad.gyro[3][17][1] = f64::NAN;
+    let e = track(model, &pl, &bad, &vec![false; nq], &vec![0.0; nq], &s)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("foot_r") && e.contains("sample 17"), "{e}");
+    // Swap the thighs' and feet's signals: nothing fits, nothing panics.
+    sig.acc.swap(1, 3);
+    sig.gyro.swap(2, 6);
+    let t = track(model, &pl, &sig, &vec![false; nq], &vec![0.0; nq], &s).unwrap();
+    assert_eq!(t.q.len(), sig.n_samples());
+    assert!(t.health.nis_inertial > 10.0, "{:?}", t.health);
+    let mut no = s.clone();
+    no.gyro_sd = -1.0;
+    let e = track(model, &pl, &sig, &vec![false; nq], &vec![0.0; nq], &no)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("tracker.gyro_sd"), "{e}");
+}
