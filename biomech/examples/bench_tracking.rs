@@ -65,9 +65,19 @@ fn main() {
         .iter()
         .enumerate()
         .filter(|(_, n)| {
-            ["hip_", "knee_angle", "ankle_angle", "subtalar", "lumbar"]
-                .iter()
-                .any(|p| n.starts_with(p))
+            [
+                "pelvis_tilt",
+                "pelvis_list",
+                "pelvis_rotation",
+                "pelvis_tz",
+                "hip_",
+                "knee_angle",
+                "ankle_angle",
+                "subtalar",
+                "lumbar",
+            ]
+            .iter()
+            .any(|p| n.starts_with(p))
         })
         .map(|(i, _)| i)
         .collect();
@@ -234,6 +244,12 @@ fn main() {
                 if let Ok(k) = std::env::var("TRACKER") {
                     setup.tracker = serde_json::from_str(&k).unwrap();
                     setup.tracker.smoother = smoother;
+                }
+                if let Ok(k) = std::env::var("SRC") {
+                    setup.source_cutoff_hz = k.parse().unwrap();
+                }
+                if std::env::var("GROUND0").is_ok() {
+                    setup.ground_from_reference = false;
                 }
                 if let Ok(k) = std::env::var("NOISE") {
                     setup.noise = setup.noise.scaled(k.parse().unwrap());

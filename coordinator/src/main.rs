@@ -132,6 +132,41 @@ enum Cmd {
         #[arg(long)]
         height_m: Option<f64>,
     },
+    /// Simulate error-free IMUs with sensor noise on a trial, track them, and compare with
+    /// the marker-based reference: joint-angle RMSE per DoF, the tracked GRF/GRM
+    /// prediction against the marker-based one, health and tracking speed.
+    CheckTracking {
+        file: PathBuf,
+        /// Sensor placement on the legs: anterior or lateral.
+        #[arg(long, default_value = "anterior")]
+        config: String,
+        /// Seed of the sensor noise.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Marker set of the reference (as for check-trial).
+        #[arg(long, default_value = "auto")]
+        marker_set: String,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Body mass override, kg.
+        #[arg(long)]
+        mass_kg: Option<f64>,
+        /// Height override, m.
+        #[arg(long)]
+        height_m: Option<f64>,
+        /// Force-plate low-pass, Hz (the pipeline setting `plate_lowpass_hz`).
+        #[arg(long)]
+        plate_lowpass_hz: Option<f64>,
+        /// Tracker settings as JSON, e.g. `{"smoother": false}` (the fields of
+        /// `[pipeline.tracker]`; the others keep their defaults).
+        #[arg(long)]
+        tracker: Option<String>,
+        /// Pipeline settings as JSON, e.g. `{"ground_correction": true}` (the fields of
+        /// a study's `[pipeline]`; the others keep their defaults).
+        #[arg(long)]
+        pipeline: Option<String>,
+    },
     /// Print a study's report (validation table, or statistics over its samples).
     Report {
         study: String,
@@ -436,6 +471,51 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                         .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
                     eprintln!("wrote {}", p.display());
                 }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::CheckTracking {
+            file,
+            config,
+            seed,
+            marker_set,
+            json,
+            mass_kg,
+            height_m,
+            plate_lowpass_hz,
+            tracker,
+            pipeline,
+        } => {
+            let cfg =
+                i2s_study::check_tracking::Configuration::parse(&config).ok_or_else(|| {
+                    anyhow::anyhow!("--config {config:?}: must be anterior or lateral")
+                })?;
+            let bytes =
+                std::fs::read(&file).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let name = file.display().to_string();
+            let mut settings: i2s_study::settings::PipelineSettings = match &pipeline {
+                Some(p) => {
+                    serde_json::from_str(p).map_err(|e| anyhow::anyhow!("--pipeline {p:?}: {e}"))?
+                }
+                None => Default::default(),
+            };
+            if let Some(hz) = plate_lowpass_hz {
+                settings.plate_lowpass_hz = hz;
+            }
+            if let Some(t) = tracker {
+                settings.tracker = serde_json::from_str(&t)
+                    .map_err(|e| anyhow::anyhow!("--tracker {t:?}: {e}"))?;
+            }
+            let (set, _) =
+                i2s_study::check::marker_set_for_check(&marker_set, &bytes, &name, &settings)?;
+            let ctx = i2s_study::context::TrialContext::build(
+                &bytes, &name, &set, &settings, mass_kg, height_m,
+            )?;
+            let r = i2s_study::check_tracking::check_tracking(&ctx, &settings, cfg, seed)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", r.to_text());
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -17,6 +17,7 @@
 //! Adding a study kind is one new file in `kinds/` plus one line in [`kinds::REGISTRY`].
 
 pub mod check;
+pub mod check_tracking;
 pub mod context;
 pub mod error;
 pub mod job;

@@ -192,6 +192,16 @@ pub struct PipelineSettings {
     /// `balanced` trunk: keep the demanded centre of pressure within this central
     /// fraction of the stance foot's medio-lateral extent, in [0, 1].
     pub trunk_balance_band: f64,
+    /// IMU sample rate, Hz (absent: the trial's marker rate; the signals are resampled
+    /// from the splined kinematics, the track back to the marker frames).
+    pub imu_rate_hz: Option<f64>,
+    /// Sensor errors as a multiple of the Xsens MTi-1 datasheet's (1 = datasheet, 0 =
+    /// none; `i2s_biomech::imu` module doc).
+    pub imu_noise_scale: f64,
+    /// A sensor on the HAT when the trial measures the trunk (else the trunk model).
+    pub imu_trunk_sensor: bool,
+    /// The tracker (`[pipeline.tracker]`; `i2s_biomech::tracking` module doc).
+    pub tracker: i2s_biomech::tracking::TrackerSettings,
 }
 
 impl Default for PipelineSettings {
@@ -232,6 +242,10 @@ impl Default for PipelineSettings {
             trunk_pitch: i2s_biomech::model::trunk::TrunkPitch::BalancedOverHips,
             trunk_counter_rotation: [1.0; 3],
             trunk_balance_band: i2s_biomech::dynamics::balance::BAND,
+            imu_rate_hz: None,
+            imu_noise_scale: 1.0,
+            imu_trunk_sensor: true,
+            tracker: i2s_biomech::tracking::TrackerSettings::default(),
         }
     }
 }
@@ -316,6 +330,24 @@ impl PipelineSettings {
                 "must be two numbers in [0, 1)",
             ));
         }
+        if let Some(r) = self.imu_rate_hz {
+            positive(&f("imu_rate_hz"), r)?;
+        }
+        if !(self.imu_noise_scale.is_finite() && self.imu_noise_scale >= 0.0) {
+            return Err(Error::setting(
+                &f("imu_noise_scale"),
+                self.imu_noise_scale,
+                "must be a finite number ≥ 0 (1 = the MTi-1 datasheet, 0 = no sensor errors)",
+            ));
+        }
+        self.tracker.validate().map_err(|e| match e {
+            i2s_biomech::Error::Setting {
+                field,
+                value,
+                message,
+            } => Error::setting(&f(&field), value, message),
+            other => other.into(),
+        })?;
         let [lo, hi] = self.contact_height_window_m;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
             return Err(Error::setting(
@@ -388,6 +420,19 @@ impl PipelineSettings {
             trunk_balance_band: self.trunk_balance_band,
             ..i2s_biomech::ik::IkSettings::default()
         }
+    }
+
+    /// The IMU simulation and tracking settings for sensors in configuration `config`.
+    pub fn imu_setup(
+        &self,
+        config: i2s_biomech::imu::Configuration,
+    ) -> i2s_biomech::tracking::pipeline::ImuSetup {
+        let mut s = i2s_biomech::tracking::pipeline::ImuSetup::new(config, &self.ik_settings());
+        s.rate_hz = self.imu_rate_hz;
+        s.noise = i2s_biomech::imu::SensorNoise::xsens_mti1().scaled(self.imu_noise_scale);
+        s.tracker = self.tracker.clone();
+        s.trunk_sensor = self.imu_trunk_sensor;
+        s
     }
 
     /// The trial assembly's settings (reading, markers, IK, arms, body mass).

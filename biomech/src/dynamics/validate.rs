@@ -241,3 +241,65 @@ impl ValidationTable {
         s
     }
 }
+
+/// r and e_R of one prediction against another, per component.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AgreementStats {
+    pub r: [f64; 6],
+    pub e_r: [f64; 6],
+    /// Frames compared.
+    pub n: usize,
+}
+
+/// A prediction (`other`) against a reference prediction (`base`), per foot and their
+/// mean, over the frames where the reference foot carries at least `min_fz_bw` of body
+/// weight and both recruitments succeeded (thesis eq. 4.1–4.4 with the reference as
+/// `y`). A foot with fewer than 10 such frames has no statistics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PredictionAgreement {
+    pub per_foot: [Option<AgreementStats>; 2],
+    pub mean: Option<AgreementStats>,
+}
+
+/// See [`PredictionAgreement`].
+pub fn compare_predictions(
+    base: &DynamicsResult,
+    other: &DynamicsResult,
+    min_fz_bw: f64,
+) -> PredictionAgreement {
+    let mut per_foot: [Option<AgreementStats>; 2] = [None, None];
+    for (fi, slot) in per_foot.iter_mut().enumerate() {
+        let mut y: [Vec<f64>; 6] = Default::default();
+        let mut x: [Vec<f64>; 6] = Default::default();
+        for (fb, fo) in base.frames.iter().zip(&other.frames) {
+            let (b, o) = (&fb.feet[fi], &fo.feet[fi]);
+            if b.force[2] < min_fz_bw || !fb.solver.status.ok() || !fo.solver.status.ok() {
+                continue;
+            }
+            for c in 0..3 {
+                y[c].push(b.force[c]);
+                x[c].push(o.force[c]);
+                y[3 + c].push(b.moment[c]);
+                x[3 + c].push(o.moment[c]);
+            }
+        }
+        let n = y[0].len();
+        if n >= 10 {
+            *slot = Some(AgreementStats {
+                r: std::array::from_fn(|c| pearson(&x[c], &y[c])),
+                e_r: std::array::from_fn(|c| e_r(&x[c], &y[c])),
+                n,
+            });
+        }
+    }
+    let mean = match (&per_foot[0], &per_foot[1]) {
+        (Some(a), Some(b)) => Some(AgreementStats {
+            r: std::array::from_fn(|c| 0.5 * (a.r[c] + b.r[c])),
+            e_r: std::array::from_fn(|c| 0.5 * (a.e_r[c] + b.e_r[c])),
+            n: a.n + b.n,
+        }),
+        (Some(a), None) | (None, Some(a)) => Some(a.clone()),
+        (None, None) => None,
+    };
+    PredictionAgreement { per_foot, mean }
+}

@@ -181,6 +181,7 @@ impl Model {
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use crate::numeric::spline::TrajectorySpline;

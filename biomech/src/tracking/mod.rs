@@ -52,6 +52,9 @@
 //! divergence (a non-finite state, the covariance' trace above a bound, a contact point
 //! more than 5 cm below the floor) and the samples affected, returned as data.
 
+// Index loops over the state's blocks read better than iterator chains here.
+#![allow(clippy::needless_range_loop)]
+
 pub mod pipeline;
 
 use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
@@ -67,10 +70,18 @@ use crate::{Error, Result};
 pub struct TrackerSettings {
     /// Run the Rauch–Tung–Striebel backward pass.
     pub smoother: bool,
+    /// Forward–backward passes with the smoother (2: restart from the first's smoothed
+    /// initial state).
+    pub passes: usize,
     /// White-jerk density of rotational coordinates, rad/s³/√Hz.
     pub jerk_rotation: f64,
     /// White-jerk density of the pelvis translations, m/s³/√Hz.
     pub jerk_translation: f64,
+    /// Time constant, s, with which the translations' accelerations revert to zero (a
+    /// first-order Gauss–Markov acceleration; 0 = constant acceleration). A whole-body
+    /// tilt reads like a horizontal acceleration on every accelerometer; the reversion
+    /// makes a lasting one implausible, so the tilt becomes observable.
+    pub acceleration_time_constant_s: f64,
     /// Measurement standard deviations: gyroscope rad/s, accelerometer m/s², heading rad.
     pub gyro_sd: f64,
     pub acc_sd: f64,
@@ -116,14 +127,19 @@ pub enum ContactPoints {
     /// Their centroid only: holds the foot's place, leaves its orientation to the
     /// sensors.
     Centre,
+    /// The lowest of the three each sample: the pivot while the foot rolls over the
+    /// heel or the metatarsal heads, one point in flat foot.
+    Lowest,
 }
 
 impl Default for TrackerSettings {
     fn default() -> Self {
         TrackerSettings {
             smoother: true,
+            passes: 1,
             jerk_rotation: 100.0,
             jerk_translation: 20.0,
+            acceleration_time_constant_s: 0.5,
             gyro_sd: 0.005,
             acc_sd: 0.05,
             heading_sd: 0.02,
@@ -291,7 +307,7 @@ impl<'a> Evaluator<'a> {
         let pick = |s: usize| -> Result<Vec<Vector3<f64>>> {
             let p = foot_points(model, s)?;
             Ok(match which {
-                ContactPoints::HeelAndMetatarsals => p.to_vec(),
+                ContactPoints::HeelAndMetatarsals | ContactPoints::Lowest => p.to_vec(),
                 ContactPoints::Centre => vec![(p[0] + p[1] + p[2]) / 3.0],
             })
         };
@@ -395,12 +411,13 @@ struct Filter {
 
 impl Filter {
     /// `P ← F P Fᵀ + Q`, `x ← F x` for the constant-acceleration blocks.
-    fn predict(&mut self, t: f64, sigma: &[f64]) {
+    fn predict(&mut self, t: f64, sigma: &[f64], decay: &[f64]) {
         let n = self.n;
         let x = &mut self.x;
         for k in 0..n {
             x[k] += t * x[n + k] + 0.5 * t * t * x[2 * n + k];
             x[n + k] += t * x[2 * n + k];
+            x[2 * n + k] *= decay[k];
         }
         let p = &mut self.p;
         let nn = 3 * n;
@@ -414,6 +431,11 @@ impl Filter {
                 let v = p[(n + k, c)] + t * p[(2 * n + k, c)];
                 p[(n + k, c)] = v;
             }
+            if decay[k] != 1.0 {
+                for c in 0..nn {
+                    p[(2 * n + k, c)] *= decay[k];
+                }
+            }
         }
         // Columns, the same.
         for k in 0..n {
@@ -424,6 +446,11 @@ impl Filter {
             for r in 0..nn {
                 let v = p[(r, n + k)] + t * p[(r, 2 * n + k)];
                 p[(r, n + k)] = v;
+            }
+            if decay[k] != 1.0 {
+                for r in 0..nn {
+                    p[(r, 2 * n + k)] *= decay[k];
+                }
             }
         }
         let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
@@ -523,13 +550,51 @@ pub fn track(
         let mut fixed = fixed.to_vec();
         locked.resize(tm.nq(), false);
         fixed.resize(tm.nq(), 0.0);
-        let mut t = track_on(&tm, placements, signals, &locked, &fixed, &added, settings)?;
+        let mut t = track_passes(&tm, placements, signals, &locked, &fixed, &added, settings)?;
         for q in &mut t.q {
             q.truncate(nq);
         }
         return Ok(t);
     }
-    track_on(model, placements, signals, locked, fixed, &[], settings)
+    track_passes(model, placements, signals, locked, fixed, &[], settings)
+}
+
+/// One pass, or (smoother on, `passes` = 2) a second one started from the first's
+/// smoothed initial state: the global tilt is only weakly observable during gait (a tilt
+/// and a horizontal acceleration read alike on every accelerometer), so a start from
+/// TRIAD in mid-stride leaves a slowly decaying offset that a restart removes.
+fn track_passes(
+    model: &Model,
+    placements: &[Placement],
+    signals: &ImuSignals,
+    locked: &[bool],
+    fixed: &[f64],
+    laxity: &[usize],
+    settings: &TrackerSettings,
+) -> Result<Track> {
+    let (mut t, mut x0) = track_on(
+        model, placements, signals, locked, fixed, laxity, settings, None,
+    )?;
+    if settings.smoother {
+        for _ in 1..settings.passes {
+            if t.health.diverged {
+                break;
+            }
+            let (t2, x2) = track_on(
+                model,
+                placements,
+                signals,
+                locked,
+                fixed,
+                laxity,
+                settings,
+                Some(&x0),
+            )?;
+            t = t2;
+            x0 = x2;
+        }
+    }
+    Ok(t)
 }
 
 /// The extra rotational degrees of freedom of the soft and unconstrained joints: at each
@@ -601,6 +666,7 @@ pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
 }
 
 /// [`track`] on the tracking model; `laxity` lists the soft-joint coordinates.
+#[allow(clippy::too_many_arguments)]
 fn track_on(
     model: &Model,
     placements: &[Placement],
@@ -609,7 +675,8 @@ fn track_on(
     fixed: &[f64],
     laxity: &[usize],
     settings: &TrackerSettings,
-) -> Result<Track> {
+    start: Option<&DVector<f64>>,
+) -> Result<(Track, DVector<f64>)> {
     let nq = model.nq();
     if signals.names.len() != placements.len()
         || signals.gyro.len() != placements.len()
@@ -675,6 +742,18 @@ fn track_on(
         .collect();
     let (lo, hi) = model.bounds();
     let dt = 1.0 / signals.rate_hz;
+    // The pelvis translations' accelerations revert to zero (module doc).
+    let tau = settings.acceleration_time_constant_s;
+    let decay: Vec<f64> = is_trans
+        .iter()
+        .map(|&t| {
+            if t && tau > 0.0 {
+                (-dt / tau).exp()
+            } else {
+                1.0
+            }
+        })
+        .collect();
 
     // Normalised measured field per sensor per sample.
     let mag_unit = |i: usize, k: usize| {
@@ -713,6 +792,24 @@ fn track_on(
     for &i in &horizontal {
         f.p[(i, i)] = 1.0;
     }
+    if let Some(x0) = start {
+        if x0.len() == f.x.len() {
+            f.x.copy_from(x0);
+            for (i, &t) in is_trans.iter().enumerate() {
+                let (sq, sv, sa) = if t {
+                    (0.01, 0.1, 1.0)
+                } else {
+                    (0.01, 0.1, 3.0)
+                };
+                f.p[(i, i)] = sq * sq;
+                f.p[(n + i, n + i)] = sv * sv;
+                f.p[(2 * n + i, 2 * n + i)] = sa * sa;
+            }
+            for &i in &horizontal {
+                f.p[(i, i)] = 1.0;
+            }
+        }
+    }
 
     let smoother = settings.smoother;
     let mut store_pred: Vec<(DVector<f64>, DMatrix<f64>)> = Vec::new();
@@ -734,7 +831,7 @@ fn track_on(
 
     for k in 0..ns {
         if k > 0 {
-            f.predict(dt, &sigma);
+            f.predict(dt, &sigma, &decay);
         }
         if smoother {
             store_pred.push((f.x.clone(), f.p.clone()));
@@ -849,7 +946,22 @@ fn track_on(
             }
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
-            let rows = 4 * ev.points[foot].len();
+            // The points held: all, or the lowest one (the pivot while the foot rolls).
+            let chosen: Vec<usize> = match settings.contact_points {
+                ContactPoints::Lowest => {
+                    let low = (0..base.points[foot].len())
+                        .min_by(|&a, &b| {
+                            base.points[foot][a]
+                                .0
+                                .z
+                                .total_cmp(&base.points[foot][b].0.z)
+                        })
+                        .unwrap_or(0);
+                    vec![low]
+                }
+                _ => (0..ev.points[foot].len()).collect(),
+            };
+            let rows = 4 * chosen.len();
             let mut h = DMatrix::zeros(rows, 3 * n);
             let mut r = DVector::zeros(rows);
             let mut var = Vec::with_capacity(rows);
@@ -858,21 +970,22 @@ fn track_on(
                 cols.extend([i, n + i]);
             }
             cols.sort_unstable();
-            for (pi, lp) in ev.points[foot].iter().enumerate() {
+            for (row, &pi) in chosen.iter().enumerate() {
+                let lp = &ev.points[foot][pi];
                 let jp = model.point_jacobian(&poses, b, lp);
                 let (p, v) = base.points[foot][pi];
                 for &i in chain {
                     let c = idx[i];
                     for a in 0..3 {
-                        h[(4 * pi + a, n + i)] = jp[(a, c)];
+                        h[(4 * row + a, n + i)] = jp[(a, c)];
                     }
-                    h[(4 * pi + 3, i)] = jp[(2, c)];
+                    h[(4 * row + 3, i)] = jp[(2, c)];
                 }
                 for a in 0..3 {
-                    r[4 * pi + a] = -v[a];
+                    r[4 * row + a] = -v[a];
                     var.push(settings.contact_velocity_sd.powi(2));
                 }
-                r[4 * pi + 3] = settings.ground_height_m - p.z;
+                r[4 * row + 3] = settings.ground_height_m - p.z;
                 var.push(settings.contact_height_sd.powi(2));
             }
             match f.update(&h, &cols, &r, &var, &x_bar) {
@@ -996,11 +1109,15 @@ fn track_on(
     }
     health.diverged_samples.sort_unstable();
     health.diverged_samples.dedup();
-    Ok(Track {
-        q: q_out,
-        health,
-        contact,
-    })
+    let x0 = states.first().cloned().unwrap_or_else(|| f.x.clone());
+    Ok((
+        Track {
+            q: q_out,
+            health,
+            contact,
+        },
+        x0,
+    ))
 }
 
 /// Rauch–Tung–Striebel backward pass over the states (covariances not smoothed: only the

@@ -32,7 +32,23 @@ pub struct ImuSetup {
     pub trunk_balance_sagittal: bool,
     /// The downstream low-pass, Hz.
     pub filter_cutoff_hz: f64,
+    /// Put the tracker's ground where the reference's feet stand
+    /// ([`reference_ground_height`]) instead of `tracker.ground_height_m`: the floor
+    /// calibration of a real IMU setup, here taken from the reference so that the
+    /// comparison with it measures the tracking and not the marker model's sole height.
+    pub ground_from_reference: bool,
+    /// Low-pass of the reference IK before it drives the virtual sensors, Hz; 0 (the
+    /// default) = the filtered reference itself. A cut-off above `filter_cutoff_hz` lets
+    /// the downstream filter of the track reproduce the reference's own filtering instead
+    /// of low-passing twice, but the IK's content between 5 and 15 Hz (marker noise and
+    /// soft tissue, not gait) then reaches the sensors: measured on the thesis' walk 3,
+    /// anterior, the worst joint RMSE rose from 0.81° to 6.9° with 15 Hz, and the GRF
+    /// agreement did not improve.
+    pub source_cutoff_hz: f64,
 }
+
+/// Default of [`ImuSetup::source_cutoff_hz`], Hz.
+pub const SOURCE_CUTOFF_HZ: f64 = 0.0;
 
 impl ImuSetup {
     /// Defaults on the trunk and filter settings of an IK.
@@ -50,6 +66,8 @@ impl ImuSetup {
             trunk_balance_band: ik.trunk_balance_band,
             trunk_balance_sagittal: ik.trunk_balance_sagittal,
             filter_cutoff_hz: ik.filter_cutoff_hz,
+            source_cutoff_hz: SOURCE_CUTOFF_HZ,
+            ground_from_reference: true,
         }
     }
 }
@@ -121,16 +139,16 @@ pub fn simulate_and_track(
         })
         .collect();
     let imu_rate = setup.rate_hz.unwrap_or(rate);
+    let mut setup = setup.clone();
+    if setup.ground_from_reference {
+        if let Some(h) = reference_ground_height(data)? {
+            setup.tracker.ground_height_m = h;
+        }
+    }
+    let setup = &setup;
     let t0 = Instant::now();
-    let signals = imu::simulate(
-        model,
-        &data.reference.ik.q_filtered,
-        rate,
-        &actual,
-        imu_rate,
-        &setup.noise,
-        seed,
-    )?;
+    let source = sensor_source(data, setup)?;
+    let signals = imu::simulate(model, &source, rate, &actual, imu_rate, &setup.noise, seed)?;
     let simulate_s = t0.elapsed().as_secs_f64();
     let trunk_sensor = mounts.iter().any(|m| m.segment == imu::Segment::Trunk);
     let (q, health, track_s, samples) =
@@ -188,6 +206,54 @@ pub fn simulate_and_track(
         simulate_s,
         track_s,
     })
+}
+
+/// The median height of the feet's contact centroid (heel, 1st and 5th metatarsal
+/// heads, [`tracking::foot_points`]) over the reference frames where it moves slower
+/// than 0.1 m/s, both feet pooled; `None` without such frames.
+pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
+    let model = &data.reference.model;
+    let q = &data.reference.ik.q_filtered;
+    let rate = data.trial.marker_rate_hz;
+    if q.len() < 4 {
+        return Ok(None);
+    }
+    let spline = TrajectorySpline::new(q, rate);
+    let mut h = Vec::new();
+    for s in 0..2 {
+        let pts = tracking::foot_points(model, s)?;
+        let c = (pts[0] + pts[1] + pts[2]) / 3.0;
+        let b = model
+            .body_id(["calcn_r", "calcn_l"][s])
+            .map_err(|e| Error::Input(e.to_string()))?;
+        for f in 0..q.len() {
+            let st = spline.state(f);
+            let poses = model.forward(&st.q);
+            let m = model.motion(&poses, &st.q, &st.qd, &st.qdd, None);
+            let p = model.point_world(&poses, b, &c);
+            if m[b].point_velocity(&p).norm() < 0.1 {
+                h.push(p.z);
+            }
+        }
+    }
+    if h.is_empty() {
+        return Ok(None);
+    }
+    h.sort_by(f64::total_cmp);
+    Ok(Some(h[h.len() / 2]))
+}
+
+/// The kinematics that drive the virtual sensors: the reference IK low-passed at
+/// `setup.source_cutoff_hz` (below Nyquist), or the filtered reference when the cut-off
+/// is not above the downstream one.
+pub fn sensor_source(data: &TrialData, setup: &ImuSetup) -> Result<Vec<Vec<f64>>> {
+    let rate = data.trial.marker_rate_hz;
+    let ik = &data.reference.ik;
+    if !(setup.source_cutoff_hz > setup.filter_cutoff_hz && setup.source_cutoff_hz < 0.5 * rate) {
+        return Ok(ik.q_filtered.clone());
+    }
+    crate::ik::filter_coords(&ik.q, setup.source_cutoff_hz, rate)
+        .map_err(|e| Error::Input(e.to_string()))
 }
 
 /// Tracks and brings the result to the marker frames (a cubic spline when the IMU rate

@@ -177,3 +177,47 @@ fn bad_signals_are_errors_or_health() {
         .to_string();
     assert!(e.contains("tracker.gyro_sd"), "{e}");
 }
+
+/// The measurement model at the true state reproduces noise-free signals: gyroscope and
+/// accelerometer to 1e-9, the heading row exactly 0 (so the truth is a fixed point of the
+/// filter).
+#[test]
+fn measurement_model_is_exact_at_the_truth() {
+    let data = bundled();
+    let model = &data.reference.model;
+    let q = &data.reference.ik.q_filtered;
+    let rate = data.trial.marker_rate_hz;
+    let ms = imu::mounts(model, Configuration::Lateral, true).unwrap();
+    let pl: Vec<Placement> = ms
+        .iter()
+        .map(|m| m.placement(I2sError::default()))
+        .collect();
+    let sig = imu::simulate(model, q, rate, &pl, rate, &SensorNoise::NONE, 1).unwrap();
+    let idx: Vec<usize> = (0..model.nq()).collect();
+    let ev = Evaluator::new(model, &pl, idx, ContactPoints::Centre).unwrap();
+    let spline = crate::numeric::spline::TrajectorySpline::new(q, rate);
+    for k in [0, 100, 250] {
+        let st = spline.state(k);
+        let (poses, motion) = ev.kinematics(&st.q, &st.qd, &st.qdd);
+        let mag: Vec<Vector3<f64>> = (0..pl.len())
+            .map(|i| Vector3::from(sig.mag[i][k]).normalize())
+            .collect();
+        let p = ev.predict(&poses, &motion, &mag);
+        for i in 0..pl.len() {
+            assert!(
+                (p.gyro[i] - Vector3::from(sig.gyro[i][k])).norm() < 1e-9,
+                "{k} {i}"
+            );
+            assert!(
+                (p.acc[i] - Vector3::from(sig.acc[i][k])).norm() < 1e-9,
+                "{k} {i}"
+            );
+            let want = magnetic_field().y.atan2(magnetic_field().x);
+            assert!(
+                wrap(want - p.heading[i]).abs() < 1e-12,
+                "{k} {i} {}",
+                p.heading[i]
+            );
+        }
+    }
+}
