@@ -4,20 +4,30 @@
 //! # Design: an EKF over the generalized coordinates (issue option b)
 //! The state is `x = (q, q̇, q̈)` of the tracked coordinates (all of the model's but the
 //! lumbar ones when nothing measures the trunk). The joints hold **by construction**:
-//! 3-DoF hips, the knee hinge with its coupled translations, and the ankle and subtalar
-//! hinges about their non-orthogonal axes are the model's own joints, so the thesis'
-//! connection constraints (eq. 2.31), hinge constraints (eq. 2.2) and the two-axis ankle
-//! (eq. 3.6–3.9: `e_2axes = 0` identically) need no virtual measurements. We chose this
-//! over the Quattracker's per-IMU states because (i) nothing can drift apart, so no
-//! constraint weight trades accuracy against connection, (ii) the state is 3·18 or 3·21
-//! numbers instead of 16 per IMU plus constraints, and (iii) the output already is what
-//! the dynamics need.
+//! 3-DoF hips, the knee hinge with its coupled translations and rotations, and the ankle
+//! and subtalar hinges about their non-orthogonal axes are the model's own joints, so the
+//! connection constraints (eq. 2.31) and the two-axis ankle (eq. 3.6–3.9: `e_2axes = 0`
+//! identically) need no virtual measurements. Chosen over the Quattracker's per-IMU
+//! states because nothing can come apart, the state is 3·18 to 3·27 numbers instead of
+//! 16 per IMU plus constraint rows, and the output already is what the dynamics need.
+//!
+//! **Soft joints** (`joints`, default `soft` with 0.02 rad): the thesis' hinge
+//! constraints (eq. 2.2) were virtual measurements with noise, so a misplaced sensor
+//! bent its own joint a little instead of the whole chain. Here every knee gets two
+//! extra hinges (ab/adduction and axial rotation, tibia x and y) and every ankle complex
+//! one (the common normal of the ankle and subtalar axes), each measured as 0 with that
+//! standard deviation, and dropped from the output. Measured on the bundled walk with a
+//! 10° θ_lat on an anterior shank sensor (a frontal tilt the knee hinge cannot take):
+//! rigid joints put 11° into knee flexion and spread the rest up to the contralateral
+//! hip; soft joints keep knee flexion within 0.2° (tests in `tests.rs`). `unconstrained`
+//! leaves the extra DoFs free (thesis §4.2.4).
 //!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
-//! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
+//! `F = [[1, T, T²/2], [0, 1, T], [0, 0, φ]]` and
 //! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
-//! (σ_j per rotational and translational coordinate), block-diagonal, applied to `P`
-//! by row and column operations (no dense `F P Fᵀ`).
+//! (σ_j = 100 rad/s³/√Hz for rotations, 20 m/s³/√Hz for the pelvis translations; φ = 1,
+//! or `e^{−T/τ}` for the translations with `acceleration_time_constant_s` τ),
+//! block-diagonal, applied to `P` by row and column operations (no dense `F P Fᵀ`).
 //!
 //! **Measurements** per sensor (eq. 2.28–2.30) through the forward kinematics and
 //! [`crate::model::motion`]: gyroscope `R_SWᵀ ω`, accelerometer `R_SWᵀ (a_p − g)`, and
@@ -25,14 +35,27 @@
 //! predicted orientation must point along the field's horizontal direction (eq. 2.30).
 //! Jacobians: `∂y_ω/∂q̇ = R_SWᵀ J_ω` and `∂y_a/∂q̈ = R_SWᵀ J_p` analytically; `∂/∂q`
 //! and `∂y_a/∂q̇` by forward differences (one kinematics pass per tracked coordinate,
-//! shared by all sensors). Sensors are processed one at a time (sequential block
-//! updates, 7 rows each), each touching only the columns of the coordinates on its
-//! chain.
+//! shared by all sensors). Sensors are processed one block at a time (gyroscope and
+//! accelerometer, 6 rows; then the heading row), each touching only the columns of the
+//! coordinates on its chain, all linearised at the predicted state
+//! (`r ← r − H (x − x̄)`, so the blocks equal one joint update).
 //!
-//! **Foot contact** (thesis §4.1.2): heel, 1st and 5th metatarsal heads of a foot get
-//! zero-velocity and ground-height (z = `ground_height_m`) virtual measurements while
-//! the foot's own sensor says it rests: `‖y_ω‖ < contact_gyro_max` and
-//! `|‖y_a‖ − g| < contact_acc_max` for at least `contact_min_samples` samples in a row.
+//! **Foot contact** (thesis §4.1.2): while the foot's own sensor says it rests
+//! (`‖y_ω‖ < contact_gyro_max` = 1 rad/s and `|‖y_a‖ − g| < contact_acc_max` = 2 m/s² for
+//! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.2 m/s) and
+//! ground-height (sd 5 cm, `z = ground_height_m`) virtual measurements. Which point:
+//! `contact_points` = `centre` (default: the centroid of heel, 1st and 5th metatarsal
+//! heads), `heel_and_metatarsals` (the thesis' three points) or `lowest`. The three
+//! points fought the reference: in the bundled walk's marker-based kinematics the
+//! detected stance feet are 1–2 cm off flat and move at 2–14 cm/s, and holding all three
+//! still and on the floor cost up to 2.9° of hip rotation on the thesis' walk 3; the
+//! centroid keeps every DoF under 1° there. The loose standard deviations are the
+//! thesis' "liberal thresholds" and measured: the dynamics' contact model reacts to
+//! centimetres per second and millimetres at the feet, and the marker-based feet slide
+//! and stand at varying heights, so a track that holds them still and on the floor
+//! disagrees with the reference's prediction (bundled walk, tracked against marker-based,
+//! r of Fy / Mx: .77 / .39 with 0.02 m/s and 5 mm, .93 / .79 with 0.2 m/s and 5 cm;
+//! joint angles unchanged).
 //!
 //! **Range limits** (eq. 2.3): after every update the coordinates are clamped to the
 //! model's ranges.
@@ -43,14 +66,19 @@
 //! `q₀`; rates zero. The pelvis' horizontal position is unobservable and starts at the
 //! origin (nothing downstream depends on it: the floor is flat and the moments are
 //! taken in the ankle-projected frame); its height puts the lowest contact point on the
-//! ground.
+//! ground. In mid-stride the first sample's accelerometers include the motion, so the
+//! start is off by degrees; a whole-body tilt and heading error then decays slowly
+//! (noise-free on the bundled walk about 1° of pelvis heading remains after one pass);
+//! `passes = 2` restarts from the smoothed first state and halves it.
 //!
 //! **Smoothing**: an optional Rauch–Tung–Striebel backward pass over the stored
-//! predictions (offline data allows it; the thesis' forward EKF did not use it).
+//! predictions (offline data allows it; the thesis' forward EKF did not use it). On the
+//! bundled walk it brings the worst joint RMSE from 2.0° to 0.7°.
 //!
 //! **Health**: innovation statistics (mean normalised innovation squared per row kind),
 //! divergence (a non-finite state, the covariance' trace above a bound, a contact point
-//! more than 5 cm below the floor) and the samples affected, returned as data.
+//! more than 5 cm below the floor in more than a tenth of the samples) and the samples
+//! affected, returned as data; nothing panics on bad signals.
 
 // Index loops over the state's blocks read better than iterator chains here.
 #![allow(clippy::needless_range_loop)]
@@ -88,6 +116,7 @@ pub struct TrackerSettings {
     pub heading_sd: f64,
     /// Extra accelerometer noise per m/s² of predicted kinematic acceleration: the
     /// accelerometer counts as an inclinometer where the segment barely accelerates.
+    /// Off by default: 0.3 left the pelvis pitch loose (hip flexion 3° off, error-free).
     pub acc_dynamic_fraction: f64,
     /// Contact detection on the foot sensor.
     pub contact_gyro_max: f64,
@@ -147,8 +176,8 @@ impl Default for TrackerSettings {
             contact_gyro_max: 1.0,
             contact_acc_max: 2.0,
             contact_min_samples: 4,
-            contact_velocity_sd: 0.02,
-            contact_height_sd: 0.005,
+            contact_velocity_sd: 0.2,
+            contact_height_sd: 0.05,
             ground_height_m: 0.0,
             joints: JointModel::Soft { sd_rad: 0.02 },
             contact_points: ContactPoints::Centre,
@@ -181,6 +210,35 @@ impl TrackerSettings {
                 "tracker.ground_height_m",
                 self.ground_height_m,
                 "must be finite",
+            ));
+        }
+        if let JointModel::Soft { sd_rad } = self.joints {
+            if !(sd_rad.is_finite() && sd_rad > 0.0) {
+                return Err(Error::setting(
+                    "tracker.joints.soft.sd_rad",
+                    sd_rad,
+                    "must be a positive number of radians",
+                ));
+            }
+        }
+        if !(self.acceleration_time_constant_s.is_finite()
+            && self.acceleration_time_constant_s >= 0.0)
+            || !(self.acc_dynamic_fraction.is_finite() && self.acc_dynamic_fraction >= 0.0)
+        {
+            return Err(Error::setting(
+                "tracker.acceleration_time_constant_s / acc_dynamic_fraction",
+                format!(
+                    "{} / {}",
+                    self.acceleration_time_constant_s, self.acc_dynamic_fraction
+                ),
+                "must be finite numbers ≥ 0",
+            ));
+        }
+        if self.passes == 0 || self.passes > 8 {
+            return Err(Error::setting(
+                "tracker.passes",
+                self.passes,
+                "must be 1 … 8",
             ));
         }
         if self.contact_min_samples == 0 {

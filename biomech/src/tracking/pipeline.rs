@@ -291,5 +291,33 @@ fn track_to_frames(
             .map(|f| spline.state_at((f as f64 / rate).min(span)).q)
             .collect()
     };
+    let mut q = q;
+    align_horizontal(data, &mut q);
     Ok((q, track.health, track_s, samples))
+}
+
+/// Puts the track's horizontal origin where the reference's is: the pelvis' mean
+/// horizontal position over the trial is unobservable from inertial sensors, and the
+/// floor is flat, so a constant horizontal shift changes nothing in the tracked motion —
+/// but the arms that their markers move ([`TrialData::arms`]) hang in the lab, and a
+/// body a metre away from them would carry their loads as absurd moments.
+pub fn align_horizontal(data: &TrialData, q: &mut [Vec<f64>]) {
+    let model = &data.reference.model;
+    let reference = &data.reference.ik.q_filtered;
+    if q.is_empty() || q.len() != reference.len() {
+        return;
+    }
+    for c in ["pelvis_tx", "pelvis_ty"] {
+        if let Ok(k) = model.coord_id(c) {
+            let d = reference
+                .iter()
+                .zip(q.iter())
+                .map(|(r, t)| r[k] - t[k])
+                .sum::<f64>()
+                / q.len() as f64;
+            for row in q.iter_mut() {
+                row[k] += d;
+            }
+        }
+    }
 }
