@@ -221,9 +221,9 @@ impl TrackerSettings {
                 ));
             }
         }
-        if !(self.acceleration_time_constant_s.is_finite()
-            && self.acceleration_time_constant_s >= 0.0)
-            || !(self.acc_dynamic_fraction.is_finite() && self.acc_dynamic_fraction >= 0.0)
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        if !(non_negative(self.acceleration_time_constant_s)
+            && non_negative(self.acc_dynamic_fraction))
         {
             return Err(Error::setting(
                 "tracker.acceleration_time_constant_s / acc_dynamic_fraction",
