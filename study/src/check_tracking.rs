@@ -169,7 +169,7 @@ impl TrackingCheck {
             self.sensors.join(", "),
             self.trunk
         );
-        s.push_str("joint angles against the marker-based reference, deg\n");
+        s.push_str("joint angles against the marker-based reference, deg (pelvis_tz: mm)\n");
         s.push_str(&format!(
             "  {:20} {:>7} {:>10} {:>8} {:>7}\n",
             "dof", "RMSE", "unfiltered", "floor", "offset"
