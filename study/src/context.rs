@@ -36,7 +36,12 @@ pub struct TrialContext {
     pub data: TrialData,
     /// Undisturbed prediction per recruitment/friction setting (cache).
     undisturbed: Mutex<HashMap<String, Shared<DynamicsResult>>>,
+    /// Error-free track and its prediction per (settings, configuration, noise seed).
+    tracked: Mutex<HashMap<String, Shared<TrackedBaseline>>>,
 }
+
+/// The error-free track of a configuration and the prediction from it.
+pub type TrackedBaseline = (i2s_biomech::tracking::pipeline::Tracked, DynamicsResult);
 
 impl std::ops::Deref for TrialContext {
     type Target = TrialData;
@@ -68,6 +73,7 @@ impl TrialContext {
         Ok(TrialContext {
             data,
             undisturbed: Mutex::new(HashMap::new()),
+            tracked: Mutex::new(HashMap::new()),
         })
     }
 
@@ -84,6 +90,45 @@ impl TrialContext {
                 self.solve(&self.reference.ik.q_filtered, settings)
                     .map(Arc::new)
                     .map_err(|e| e.to_string())
+            })
+            .clone()
+            .map_err(Error::Job)
+    }
+}
+
+impl TrialContext {
+    /// The error-free track of `config` with the sensor noise of `noise_seed`, and the
+    /// prediction from it, computed once (the I2S kinds' baseline).
+    pub fn tracked_baseline(
+        &self,
+        settings: &PipelineSettings,
+        config: i2s_biomech::imu::Configuration,
+        noise_seed: u64,
+    ) -> Result<Arc<TrackedBaseline>> {
+        let key = format!(
+            "{}|{}|{noise_seed}",
+            serde_json::to_string(settings).expect("settings serialize"),
+            config.name()
+        );
+        shared_cell(&self.tracked, key)
+            .get_or_init(|| {
+                let setup = settings.imu_setup(config);
+                let t = i2s_biomech::tracking::pipeline::simulate_and_track(
+                    &self.data,
+                    &setup,
+                    &[],
+                    noise_seed,
+                )
+                .map_err(|e| e.to_string())?;
+                if t.health.diverged {
+                    return Err(format!(
+                        "the error-free {} track diverged: {}",
+                        config.name(),
+                        t.health.reason.clone().unwrap_or_default()
+                    ));
+                }
+                let d = self.solve(&t.q_filtered, settings).map_err(|e| e.to_string())?;
+                Ok(Arc::new((t, d)))
             })
             .clone()
             .map_err(Error::Job)

@@ -20,6 +20,7 @@ pub mod check;
 pub mod check_tracking;
 pub mod context;
 pub mod error;
+pub mod i2s;
 pub mod job;
 pub mod kinds;
 pub mod metrics;

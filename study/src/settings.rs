@@ -202,6 +202,8 @@ pub struct PipelineSettings {
     pub imu_trunk_sensor: bool,
     /// The tracker (`[pipeline.tracker]`; `i2s_biomech::tracking` module doc).
     pub tracker: i2s_biomech::tracking::TrackerSettings,
+    /// The leg whose sensor a systematic study perturbs (the pelvis has none).
+    pub i2s_leg: FootSide,
 }
 
 impl Default for PipelineSettings {
@@ -246,6 +248,7 @@ impl Default for PipelineSettings {
             imu_noise_scale: 1.0,
             imu_trunk_sensor: true,
             tracker: i2s_biomech::tracking::TrackerSettings::default(),
+            i2s_leg: FootSide::Right,
         }
     }
 }

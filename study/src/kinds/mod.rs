@@ -145,16 +145,12 @@ pub(crate) fn not_built(kind: &dyn Kind) -> Error {
     ))
 }
 
-/// The message of the kinds that need the IMU simulation and tracking stages.
-pub(crate) const NEEDS_TRACKING: &str =
-    "needs the IMU simulation and EKF tracking stages, which this worker build does not have yet";
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Every kind of the registry answers every method, names are unique, and the two
-    /// I2S kinds are listed as not built with their message.
+    /// Every kind of the registry answers every method, names are unique, and this build
+    /// runs every kind.
     #[test]
     fn registry_lists_every_kind_with_all_its_parts() {
         let mut seen = std::collections::BTreeSet::new();
@@ -176,26 +172,10 @@ mod tests {
             assert!(k.plots(&[], dir.path()).unwrap().is_empty(), "{}", k.name());
             let _ = k.plots_need_artifacts();
         }
-        assert_eq!(built(), vec!["validation", "foot_posture"]);
-        for name in ["systematic", "monte_carlo"] {
-            let k = lookup(name).unwrap();
-            assert!(k.missing().unwrap().contains("IMU simulation"), "{name}");
-            // Its run says so, and another build might do it: retried, not failed.
-            let job = crate::job::JobInput {
-                study_id: 1,
-                study_name: "s".into(),
-                index: 1,
-                attempt: 1,
-                seed: 1,
-                kind: name.into(),
-                params: serde_json::json!({}),
-                spec: crate::schema::StoredSpec::with_pipeline(name, serde_json::json!({})),
-                inputs: vec![],
-                baseline: None,
-            };
-            let e = run_job(&ContextCache::default(), &job).unwrap_err();
-            assert!(e.retryable() && e.to_string().contains(name), "{e}");
-        }
+        assert_eq!(
+            built(),
+            vec!["validation", "foot_posture", "systematic", "monte_carlo"]
+        );
         assert!(lookup("sideways").is_none());
         let e = require("sideways").err().expect("unknown kind");
         assert!(e.to_string().contains("validation"), "{e}");

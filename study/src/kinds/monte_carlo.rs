@@ -1,9 +1,12 @@
-//! Kind `monte_carlo` (thesis §4.1.1 substudy 5): N samples, each with its parameters
-//! drawn from the `[monte_carlo.params]` distributions; every sample is compared with
-//! the error-free track (the baseline, job 0). Sample k's draws come from the seed of
-//! job k alone (study seed, index), so sample k is the same whatever N is. Enumerated
-//! and stored today; its jobs need the IMU simulation and tracking stages, which this
-//! build does not have yet.
+//! Kind `monte_carlo` (thesis §4.1.1 substudy 5): N samples; per sample a configuration
+//! (`[monte_carlo.params.config]`, default a fair choice of anterior and lateral), then
+//! θ_seg and θ_lat at each of the seven lower-body IMUs, drawn independently from
+//! `[monte_carlo.params.theta_seg_deg]` and `[monte_carlo.params.theta_lat_deg]`
+//! (any distribution the spec format allows). Other `params` are drawn as they are
+//! (e.g. a `[pipeline]` setting). Sample k's draws come from the seed of job k alone
+//! (study seed, index), in a fixed order, so sample k is the same whatever N is. Every
+//! sample is compared with the error-free track of its configuration ([`crate::i2s`]).
+//! Job parameters: `config`, `<sensor>_theta_seg_deg`, `<sensor>_theta_lat_deg`.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -12,14 +15,19 @@ use serde_json::{json, Value};
 
 use super::Kind;
 use crate::context::ContextCache;
+use crate::i2s::{self, I2sSample, LOWER_BODY_MOUNTS};
 use crate::job::{JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{Distribution, JobDef, StudySpec};
 use crate::settings::PipelineSettings;
 use crate::Result;
+use i2s_biomech::imu::{Configuration, I2sError};
 
 /// The `monte_carlo` kind.
 pub struct MonteCarlo;
+
+/// The parameters with a meaning of their own (the rest are drawn as given).
+const ANGLES: [&str; 2] = ["theta_seg_deg", "theta_lat_deg"];
 
 impl Kind for MonteCarlo {
     fn name(&self) -> &'static str {
@@ -34,11 +42,8 @@ impl Kind for MonteCarlo {
         "name = \"monte-carlo-example\"\nseed = 1\nkind = \"monte_carlo\"\ntrials = [\"walk.c3d\"]\n\
          [monte_carlo]\nn = 20\n\
          [monte_carlo.params.theta_seg_deg]\ndistribution = \"uniform\"\nmin = -12\nmax = 12\n\
+         [monte_carlo.params.theta_lat_deg]\ndistribution = \"uniform\"\nmin = -12\nmax = 12\n\
          [monte_carlo.params.config]\ndistribution = \"choice\"\nvalues = [\"anterior\", \"lateral\"]\n"
-    }
-
-    fn missing(&self) -> Option<&'static str> {
-        Some(super::NEEDS_TRACKING)
     }
 
     fn has_baseline(&self) -> bool {
@@ -46,7 +51,43 @@ impl Kind for MonteCarlo {
     }
 
     fn validate(&self, spec: &StudySpec, file: &str) -> Result<()> {
-        spec::validate_monte_carlo(spec, file)
+        spec::validate_monte_carlo(spec, file)?;
+        let mc = spec.monte_carlo.as_ref().expect("validated");
+        for name in ANGLES {
+            if !mc.params.contains_key(name) {
+                return Err(spec::spec_err(
+                    file,
+                    &format!("monte_carlo.params.{name}"),
+                    "(missing)",
+                    "a `monte_carlo` study draws θ_seg and θ_lat per sensor from these two distributions",
+                ));
+            }
+            if let Some(Distribution::Choice { .. }) = mc.params.get(name) {
+                return Err(spec::spec_err(
+                    file,
+                    &format!("monte_carlo.params.{name}"),
+                    "choice",
+                    "must be a numeric distribution (uniform or normal)",
+                ));
+            }
+        }
+        if let Some(d) = mc.params.get("config") {
+            let ok = match d {
+                Distribution::Choice { values } => values
+                    .iter()
+                    .all(|v| v.as_str().and_then(Configuration::parse).is_some()),
+                _ => false,
+            };
+            if !ok {
+                return Err(spec::spec_err(
+                    file,
+                    "monte_carlo.params.config",
+                    "…",
+                    "must be a choice of \"anterior\" and/or \"lateral\"",
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
@@ -62,31 +103,13 @@ impl Kind for MonteCarlo {
         };
         for _ in 0..mc.n {
             let index = jobs.len() as u64;
-            let mut rng = ChaCha8Rng::seed_from_u64(spec::job_seed(spec.seed, index));
-            let mut m = serde_json::Map::new();
-            for (name, d) in &mc.params {
-                let v = match d {
-                    Distribution::Uniform { min, max } => {
-                        if min == max {
-                            json!(*min)
-                        } else {
-                            json!(rng.gen_range(*min..=*max))
-                        }
-                    }
-                    Distribution::Normal { mean, sd } => {
-                        match rand_distr::Normal::new(*mean, *sd) {
-                            Ok(n) => json!(n.sample(&mut rng)),
-                            Err(_) => json!(*mean),
-                        }
-                    }
-                    Distribution::Choice { values } => {
-                        let k = rng.gen_range(0..values.len());
-                        spec::scalar_json(&values[k]).unwrap_or(Value::Null)
-                    }
-                };
-                m.insert(name.clone(), v);
-            }
-            jobs.push(spec::job_def(spec, index, Value::Object(m), Some(0), false));
+            jobs.push(spec::job_def(
+                spec,
+                index,
+                sample_params(spec, index),
+                Some(0),
+                false,
+            ));
         }
         jobs
     }
@@ -95,7 +118,85 @@ impl Kind for MonteCarlo {
         1 + spec.monte_carlo.as_ref().map(|m| m.n).unwrap_or(0)
     }
 
-    fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
-        Err(super::not_built(self))
+    fn run(
+        &self,
+        cache: &ContextCache,
+        job: &JobInput,
+        settings: &PipelineSettings,
+    ) -> Result<JobOutput> {
+        let ctx = cache.get(job, settings)?;
+        if super::is_baseline(&job.params) {
+            return i2s::baseline_job(
+                &ctx,
+                settings,
+                &[Configuration::Anterior, Configuration::Lateral],
+                job.spec.seed,
+            );
+        }
+        let p = &job.params;
+        let mut errors = Vec::with_capacity(LOWER_BODY_MOUNTS.len());
+        for m in LOWER_BODY_MOUNTS {
+            errors.push((
+                m.to_string(),
+                I2sError::from_degrees(
+                    i2s::num_param(p, &format!("{m}_theta_seg_deg"))?,
+                    i2s::num_param(p, &format!("{m}_theta_lat_deg"))?,
+                ),
+            ));
+        }
+        let sample = I2sSample {
+            config: i2s::config_param(p, "config")?,
+            errors,
+        };
+        i2s::sample_job(&ctx, settings, &sample, job.spec.seed)
     }
+}
+
+fn draw(d: &Distribution, rng: &mut ChaCha8Rng) -> Value {
+    match d {
+        Distribution::Uniform { min, max } => {
+            if min == max {
+                json!(*min)
+            } else {
+                json!(rng.gen_range(*min..=*max))
+            }
+        }
+        Distribution::Normal { mean, sd } => match rand_distr::Normal::new(*mean, *sd) {
+            Ok(n) => json!(n.sample(rng)),
+            Err(_) => json!(*mean),
+        },
+        Distribution::Choice { values } => {
+            let k = rng.gen_range(0..values.len());
+            spec::scalar_json(&values[k]).unwrap_or(Value::Null)
+        }
+    }
+}
+
+/// The parameters of sample `index`: from its own seed, in a fixed order (the
+/// configuration, then θ_seg and θ_lat per sensor in [`LOWER_BODY_MOUNTS`] order, then
+/// any other parameters by name).
+pub fn sample_params(spec: &StudySpec, index: u64) -> Value {
+    let mut rng = ChaCha8Rng::seed_from_u64(spec::job_seed(spec.seed, index));
+    let mut m = serde_json::Map::new();
+    let Some(mc) = spec.monte_carlo.as_ref() else {
+        return Value::Object(m);
+    };
+    let config = match mc.params.get("config") {
+        Some(d) => draw(d, &mut rng),
+        None => json!(if rng.gen_bool(0.5) { "anterior" } else { "lateral" }),
+    };
+    m.insert("config".into(), config);
+    for sensor in LOWER_BODY_MOUNTS {
+        for a in ANGLES {
+            if let Some(d) = mc.params.get(a) {
+                m.insert(format!("{sensor}_{a}"), draw(d, &mut rng));
+            }
+        }
+    }
+    for (name, d) in &mc.params {
+        if name != "config" && !ANGLES.contains(&name.as_str()) {
+            m.insert(name.clone(), draw(d, &mut rng));
+        }
+    }
+    Value::Object(m)
 }

@@ -1,19 +1,27 @@
-//! Kind `systematic` (thesis §4.1.1 substudies 3–4): one segment's IMU, one placement
-//! configuration, a θ_seg × θ_lat grid; every sample is compared with the error-free
-//! track (the baseline, job 0). Enumerated and stored today; its jobs need the IMU
-//! simulation and tracking stages, which this build does not have yet, so workers of
-//! this build do not declare it and are never leased its jobs.
+//! Kind `systematic` (thesis §4.1.1 substudies 3–4): one leg's pelvis, thigh, shank or
+//! foot IMU (`segment`) × configuration (`config`) × `theta_seg_deg` × `theta_lat_deg`,
+//! each sample compared with the error-free track of its configuration
+//! ([`crate::i2s`]). The leg is the setting `i2s_leg` (default right). Job 0 is the
+//! baseline: the error-free tracks of the grid's configurations against the
+//! marker-based prediction.
+
+use serde_json::Value;
 
 use super::Kind;
 use crate::context::ContextCache;
+use crate::i2s::{self, I2sSample};
 use crate::job::{JobInput, JobOutput};
 use crate::sample as spec;
 use crate::schema::{JobDef, StudySpec};
-use crate::settings::PipelineSettings;
+use crate::settings::{FootSide, PipelineSettings};
 use crate::Result;
+use i2s_biomech::imu::{Configuration, I2sError};
 
 /// The `systematic` kind.
 pub struct Systematic;
+
+/// The segments a systematic study perturbs.
+pub const SEGMENTS: [&str; 4] = ["pelvis", "thigh", "shank", "foot"];
 
 impl Kind for Systematic {
     fn name(&self) -> &'static str {
@@ -27,11 +35,9 @@ impl Kind for Systematic {
     fn example_toml(&self) -> &'static str {
         "name = \"systematic-example\"\nseed = 1\nkind = \"systematic\"\ntrials = [\"walk.c3d\"]\n\
          [[grid.axis]]\nname = \"segment\"\nvalues = [\"thigh\", \"shank\"]\n\
-         [[grid.axis]]\nname = \"theta_seg_deg\"\nmin = -12\nmax = 12\nstep = 2\n"
-    }
-
-    fn missing(&self) -> Option<&'static str> {
-        Some(super::NEEDS_TRACKING)
+         [[grid.axis]]\nname = \"config\"\nvalues = [\"anterior\", \"lateral\"]\n\
+         [[grid.axis]]\nname = \"theta_seg_deg\"\nmin = -12\nmax = 12\nstep = 2\n\
+         [[grid.axis]]\nname = \"theta_lat_deg\"\nmin = -12\nmax = 12\nstep = 2\n"
     }
 
     fn has_baseline(&self) -> bool {
@@ -39,7 +45,44 @@ impl Kind for Systematic {
     }
 
     fn validate(&self, spec: &StudySpec, file: &str) -> Result<()> {
-        spec::require_grid(spec, file).map(|_| ())
+        let g = spec::require_grid(spec, file)?;
+        for name in ["segment", "config", "theta_seg_deg", "theta_lat_deg"] {
+            if !g.axis.iter().any(|a| a.name == name) {
+                return Err(spec::spec_err(
+                    file,
+                    "grid.axis",
+                    format!("(no `{name}`)"),
+                    "a `systematic` study needs the axes segment, config, theta_seg_deg and theta_lat_deg",
+                ));
+            }
+        }
+        for (i, a) in g.axis.iter().enumerate() {
+            let values = spec::axis_values(a, file, i)?;
+            let field = format!("grid.axis[{i}] ({})", a.name);
+            for v in &values {
+                let ok = match a.name.as_str() {
+                    "segment" => v.as_str().is_some_and(|s| SEGMENTS.contains(&s)),
+                    "config" => v.as_str().and_then(Configuration::parse).is_some(),
+                    "theta_seg_deg" | "theta_lat_deg" => {
+                        v.as_f64().is_some_and(|x| x.is_finite() && x.abs() <= 90.0)
+                    }
+                    _ => true,
+                };
+                if !ok {
+                    return Err(spec::spec_err(
+                        file,
+                        &field,
+                        v,
+                        match a.name.as_str() {
+                            "segment" => "must be pelvis, thigh, shank or foot",
+                            "config" => "must be anterior or lateral",
+                            _ => "must be an angle in degrees within ±90",
+                        },
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
@@ -50,7 +93,62 @@ impl Kind for Systematic {
         1 + spec::grid_size(spec)
     }
 
-    fn run(&self, _: &ContextCache, _: &JobInput, _: &PipelineSettings) -> Result<JobOutput> {
-        Err(super::not_built(self))
+    fn run(
+        &self,
+        cache: &ContextCache,
+        job: &JobInput,
+        settings: &PipelineSettings,
+    ) -> Result<JobOutput> {
+        let ctx = cache.get(job, settings)?;
+        if super::is_baseline(&job.params) {
+            let configs = grid_configs(job);
+            return i2s::baseline_job(&ctx, settings, &configs, job.spec.seed);
+        }
+        let p = &job.params;
+        let segment = p
+            .get("segment")
+            .and_then(Value::as_str)
+            .ok_or_else(|| crate::Error::input("systematic job needs a parameter `segment`"))?;
+        let side = match settings.i2s_leg {
+            FootSide::Right => "r",
+            FootSide::Left => "l",
+        };
+        let mount = if segment == "pelvis" {
+            "pelvis".to_string()
+        } else {
+            format!("{segment}_{side}")
+        };
+        let sample = I2sSample {
+            config: i2s::config_param(p, "config")?,
+            errors: vec![(
+                mount,
+                I2sError::from_degrees(
+                    i2s::num_param(p, "theta_seg_deg")?,
+                    i2s::num_param(p, "theta_lat_deg")?,
+                ),
+            )],
+        };
+        i2s::sample_job(&ctx, settings, &sample, job.spec.seed)
+    }
+}
+
+/// The configurations of the job's study grid (both when it names none).
+fn grid_configs(job: &JobInput) -> Vec<Configuration> {
+    let from_spec: Vec<Configuration> = job
+        .spec
+        .grid
+        .as_ref()
+        .and_then(|g| g.axis.iter().find(|a| a.name == "config"))
+        .and_then(|a| a.values.as_ref())
+        .map(|vs| {
+            vs.iter()
+                .filter_map(|v| v.as_str().and_then(Configuration::parse))
+                .collect()
+        })
+        .unwrap_or_default();
+    if from_spec.is_empty() {
+        vec![Configuration::Anterior, Configuration::Lateral]
+    } else {
+        from_spec
     }
 }

@@ -1,0 +1,304 @@
+//! What the I2S kinds (`systematic`, `monte_carlo`) share: a sample's sensor placement
+//! errors, its job (simulate with the errors, track with the nominal placement, inverse
+//! dynamics) and its metrics against the error-free track of the same configuration
+//! (thesis §4.1.1 substudies 3–5, eq. 4.1–4.4).
+//!
+//! The sensor noise of every job of a study is drawn from the study's seed, the same
+//! for the samples and their baseline, so a sample differs from its baseline only by its
+//! placement errors. The baseline (the error-free track of a configuration) is computed
+//! once per worker process and configuration ([`TrialContext::tracked_baseline`]).
+//!
+//! Metrics of a sample (names as for validation, `_right`/`_left` per foot, no suffix
+//! the mean of the feet): `r_<c>`, `eR_<c>` for `fx fy fz mx my mz` over the baseline's
+//! stance frames (its foot above 5 % BW); `cop_dev_ap_mm`, `cop_dev_ml_mm` (mean absolute
+//! CoP deviation; `cop_shift_*_mm` the signed mean); `rmse_deg_<coordinate>` for the
+//! joint angles against the baseline track; `r_act_<muscle>` for each muscle's
+//! activation after the 5 Hz filter, right and left averaged, and `r_activation_total`
+//! for the strength-weighted total activation (weights F0_i / ΣF0); the health
+//! (`track_diverged`, `track_nis_inertial`, `track_below_floor_samples`) and the solver's
+//! bookkeeping. A diverged track ends its job with the health metrics only.
+
+use std::collections::BTreeMap;
+
+use i2s_biomech::dynamics::validate;
+use i2s_biomech::dynamics::DynamicsResult;
+use i2s_biomech::imu::{Configuration, I2sError};
+use i2s_biomech::tracking::pipeline::Tracked;
+
+use crate::context::TrialContext;
+use crate::job::JobOutput;
+use crate::metrics::{self, FOOT_SUFFIXES};
+use crate::settings::PipelineSettings;
+use crate::{Error, Result};
+
+/// Minimum vertical force of the baseline foot for a frame to count, / BW.
+pub const STANCE_MIN_FZ_BW: f64 = 0.05;
+
+/// The lower-body sensors a Monte Carlo sample perturbs, in this order.
+pub const LOWER_BODY_MOUNTS: [&str; 7] = [
+    "pelvis", "thigh_r", "shank_r", "foot_r", "thigh_l", "shank_l", "foot_l",
+];
+
+/// One sample: the configuration and the placement errors per sensor (the others exact).
+#[derive(Debug, Clone, PartialEq)]
+pub struct I2sSample {
+    pub config: Configuration,
+    pub errors: Vec<(String, I2sError)>,
+}
+
+/// The configuration named by a job parameter.
+pub fn config_param(params: &serde_json::Value, name: &str) -> Result<Configuration> {
+    let v = params
+        .get(name)
+        .and_then(|v| v.as_str())
+        .ok_or_else(|| Error::input(format!("I2S job needs a parameter `{name}` (anterior or lateral)")))?;
+    Configuration::parse(v).ok_or_else(|| {
+        Error::input(format!("parameter `{name}` = {v:?}: must be anterior or lateral"))
+    })
+}
+
+/// A numeric job parameter.
+pub fn num_param(params: &serde_json::Value, name: &str) -> Result<f64> {
+    params
+        .get(name)
+        .and_then(|v| v.as_f64())
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| Error::input(format!("I2S job needs a numeric parameter `{name}`")))
+}
+
+/// The metrics of a sample's job (module doc).
+pub fn sample_job(
+    ctx: &TrialContext,
+    settings: &PipelineSettings,
+    sample: &I2sSample,
+    noise_seed: u64,
+) -> Result<JobOutput> {
+    let (base_track, base) = &*ctx.tracked_baseline(settings, sample.config, noise_seed)?;
+    let setup = settings.imu_setup(sample.config);
+    let t = i2s_biomech::tracking::pipeline::simulate_and_track(
+        &ctx.data,
+        &setup,
+        &sample.errors,
+        noise_seed,
+    )?;
+    let mut m = BTreeMap::new();
+    health_metrics(&mut m, &t);
+    if t.health.diverged {
+        return Ok(JobOutput {
+            metrics: m,
+            artifact: None,
+        });
+    }
+    let d = ctx.solve(&t.q_filtered, settings)?;
+    grf_metrics(&mut m, base, &d);
+    angle_metrics(&mut m, ctx, &base_track.q_filtered, &t.q_filtered);
+    activation_metrics(&mut m, ctx, base, &d)?;
+    metrics::solver_metrics(&mut m, &d);
+    Ok(JobOutput {
+        metrics: m,
+        artifact: None,
+    })
+}
+
+/// The baseline job: the error-free track of each configuration against the
+/// marker-based prediction (`<metric>_<configuration>`), with its health.
+pub fn baseline_job(
+    ctx: &TrialContext,
+    settings: &PipelineSettings,
+    configs: &[Configuration],
+    noise_seed: u64,
+) -> Result<JobOutput> {
+    let markers = ctx.undisturbed(settings)?;
+    let mut m = BTreeMap::new();
+    for &c in configs {
+        let (t, d) = &*ctx.tracked_baseline(settings, c, noise_seed)?;
+        let suffix = format!("_{}", c.name());
+        let a = validate::compare_predictions(&markers, d, STANCE_MIN_FZ_BW);
+        if let Some(s) = &a.mean {
+            for k in 0..6 {
+                m.insert(metrics::name("r", k, &suffix), s.r[k]);
+                m.insert(metrics::name("eR", k, &suffix), s.e_r[k]);
+            }
+        }
+        m.insert(format!("track_diverged{suffix}"), f64::from(u8::from(t.health.diverged)));
+        m.insert(format!("frames_with_residuals{suffix}"), d.frames_with_residuals as f64);
+    }
+    metrics::solver_metrics(&mut m, &markers);
+    Ok(JobOutput {
+        metrics: m,
+        artifact: None,
+    })
+}
+
+fn health_metrics(m: &mut BTreeMap<String, f64>, t: &Tracked) {
+    m.insert("track_diverged".into(), f64::from(u8::from(t.health.diverged)));
+    m.insert("track_nis_inertial".into(), t.health.nis_inertial);
+    m.insert("track_nis_heading".into(), t.health.nis_heading);
+    m.insert(
+        "track_below_floor_samples".into(),
+        t.health.below_floor_samples.len() as f64,
+    );
+}
+
+/// r and e_R per component per foot and their mean, and the CoP deviations.
+fn grf_metrics(m: &mut BTreeMap<String, f64>, base: &DynamicsResult, d: &DynamicsResult) {
+    let a = validate::compare_predictions(base, d, STANCE_MIN_FZ_BW);
+    for (foot, suffix) in a.per_foot.iter().zip(FOOT_SUFFIXES) {
+        if let Some(s) = foot {
+            for k in 0..6 {
+                m.insert(metrics::name("r", k, suffix), s.r[k]);
+                m.insert(metrics::name("eR", k, suffix), s.e_r[k]);
+            }
+        }
+    }
+    if let Some(s) = &a.mean {
+        for k in 0..6 {
+            m.insert(metrics::name("r", k, ""), s.r[k]);
+            m.insert(metrics::name("eR", k, ""), s.e_r[k]);
+        }
+        m.insert("frames".into(), s.n as f64);
+    }
+    let (mut abs_ap, mut abs_ml, mut ap, mut ml, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
+    for (fb, fo) in base.frames.iter().zip(&d.frames) {
+        for f in 0..2 {
+            let (b, o) = (&fb.feet[f], &fo.feet[f]);
+            if b.force[2] < STANCE_MIN_FZ_BW || !b.cop.iter().chain(&o.cop).all(|v| v.is_finite()) {
+                continue;
+            }
+            let (dx, dy) = ((o.cop[0] - b.cop[0]) * 1000.0, (o.cop[1] - b.cop[1]) * 1000.0);
+            abs_ap += dx.abs();
+            abs_ml += dy.abs();
+            ap += dx;
+            ml += dy;
+            n += 1;
+        }
+    }
+    if n > 0 {
+        let k = n as f64;
+        m.insert(metrics::COP_DEV_AP_MM.into(), abs_ap / k);
+        m.insert(metrics::COP_DEV_ML_MM.into(), abs_ml / k);
+        m.insert("cop_shift_ap_mm".into(), ap / k);
+        m.insert("cop_shift_ml_mm".into(), ml / k);
+    }
+}
+
+/// Joint-angle RMSE per hip, knee, ankle and subtalar coordinate against the baseline.
+fn angle_metrics(m: &mut BTreeMap<String, f64>, ctx: &TrialContext, base: &[Vec<f64>], q: &[Vec<f64>]) {
+    for (k, c) in ctx.reference.model.coords.iter().enumerate() {
+        if !["hip_", "knee_angle_", "ankle_angle_", "subtalar_angle_", "pelvis_tilt", "pelvis_list", "pelvis_rotation"]
+            .iter()
+            .any(|p| c.name.starts_with(p))
+        {
+            continue;
+        }
+        let n = base.len().min(q.len());
+        if n == 0 {
+            continue;
+        }
+        // Angles compared modulo a turn (a heading may start a turn apart).
+        let wrap = |d: f64| (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        let ss: f64 = base.iter().zip(q).map(|(a, b)| wrap(a[k] - b[k]).powi(2)).sum();
+        m.insert(format!("rmse_deg_{}", c.name), (ss / n as f64).sqrt().to_degrees());
+    }
+}
+
+/// Muscle activation r per muscle (right and left averaged) and the strength-weighted
+/// total, after the 5 Hz filter, over the frames both recruitments solved.
+fn activation_metrics(
+    m: &mut BTreeMap<String, f64>,
+    ctx: &TrialContext,
+    base: &DynamicsResult,
+    d: &DynamicsResult,
+) -> Result<()> {
+    let frames: Vec<usize> = (0..base.frames.len().min(d.frames.len()))
+        .filter(|&i| base.frames[i].solver.status.ok() && d.frames[i].solver.status.ok())
+        .collect();
+    if frames.len() < 10 {
+        return Ok(());
+    }
+    let rate = ctx.trial.marker_rate_hz;
+    let nm = base.muscle_names.len();
+    let series = |r: &DynamicsResult, i: usize| -> Result<Vec<f64>> {
+        let x: Vec<f64> = frames.iter().map(|&f| r.frames[f].activation.get(i).copied().unwrap_or(0.0)).collect();
+        i2s_biomech::numeric::filter::lowpass(&x, 5.0, rate).map_err(|e| Error::input(e.to_string()))
+    };
+    let f0 = ctx.muscles.f0();
+    let total_f0: f64 = f0.iter().take(nm).sum();
+    let mut tb = vec![0.0; frames.len()];
+    let mut td = vec![0.0; frames.len()];
+    let mut per: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+    for i in 0..nm {
+        let (a, b) = (series(base, i)?, series(d, i)?);
+        let w = f0.get(i).copied().unwrap_or(0.0) / total_f0.max(1e-12);
+        for k in 0..frames.len() {
+            tb[k] += w * a[k];
+            td[k] += w * b[k];
+        }
+        let r = i2s_biomech::numeric::stats::pearson(&b, &a);
+        if r.is_finite() {
+            let name = &base.muscle_names[i];
+            let base_name = name
+                .strip_suffix("_r")
+                .or_else(|| name.strip_suffix("_l"))
+                .unwrap_or(name);
+            let e = per.entry(base_name.to_string()).or_insert((0.0, 0));
+            e.0 += r;
+            e.1 += 1;
+        }
+    }
+    for (name, (s, n)) in per {
+        m.insert(format!("r_act_{name}"), s / n as f64);
+    }
+    m.insert("r_activation_total".into(), i2s_biomech::numeric::stats::pearson(&td, &tb));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::context::TrialContext;
+    use i2s_biomech::testdata;
+
+    fn context() -> TrialContext {
+        let s = PipelineSettings::default();
+        TrialContext::build(
+            testdata::bytes(),
+            testdata::PATH,
+            &testdata::bundled_marker_set(),
+            &s,
+            None,
+            None,
+        )
+        .unwrap()
+    }
+
+    /// A sample without errors is its baseline (same noise seed): r = 1 and e_R = 0 on
+    /// every component, zero angle errors; a 10° θ_lat on the lateral right shank is not,
+    /// and its metrics carry the names the reports read.
+    #[test]
+    fn an_error_free_sample_equals_its_baseline_and_an_error_does_not() {
+        let ctx = context();
+        let s = PipelineSettings::default();
+        let zero = I2sSample {
+            config: Configuration::Lateral,
+            errors: vec![("shank_r".into(), I2sError::default())],
+        };
+        let m = sample_job(&ctx, &s, &zero, 9).unwrap().metrics;
+        for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
+            assert!((m[&format!("r_{c}")] - 1.0).abs() < 1e-12, "{c}: {}", m[&format!("r_{c}")]);
+            assert!(m[&format!("eR_{c}")].abs() < 1e-12);
+        }
+        assert!(m["rmse_deg_knee_angle_r"].abs() < 1e-12);
+        assert!((m["r_activation_total"] - 1.0).abs() < 1e-9);
+        let lat = I2sSample {
+            config: Configuration::Lateral,
+            errors: vec![("shank_r".into(), I2sError::from_degrees(0.0, 10.0))],
+        };
+        let m = sample_job(&ctx, &s, &lat, 9).unwrap().metrics;
+        assert!(m["r_fz"] < 1.0 && m["r_fz"] > 0.0, "{}", m["r_fz"]);
+        assert!(m["rmse_deg_ankle_angle_r"] > 3.0, "{}", m["rmse_deg_ankle_angle_r"]);
+        for k in ["r_fz_right", "eR_my_left", "cop_dev_ap_mm", "r_act_soleus", "track_diverged"] {
+            assert!(m.contains_key(k), "{k}");
+        }
+    }
+}
