@@ -127,7 +127,9 @@ impl TrialContext {
                         t.health.reason.clone().unwrap_or_default()
                     ));
                 }
-                let d = self.solve(&t.q_filtered, settings).map_err(|e| e.to_string())?;
+                let d = self
+                    .solve(&t.q_filtered, settings)
+                    .map_err(|e| e.to_string())?;
                 Ok(Arc::new((t, d)))
             })
             .clone()

@@ -48,12 +48,15 @@ pub struct I2sSample {
 
 /// The configuration named by a job parameter.
 pub fn config_param(params: &serde_json::Value, name: &str) -> Result<Configuration> {
-    let v = params
-        .get(name)
-        .and_then(|v| v.as_str())
-        .ok_or_else(|| Error::input(format!("I2S job needs a parameter `{name}` (anterior or lateral)")))?;
+    let v = params.get(name).and_then(|v| v.as_str()).ok_or_else(|| {
+        Error::input(format!(
+            "I2S job needs a parameter `{name}` (anterior or lateral)"
+        ))
+    })?;
     Configuration::parse(v).ok_or_else(|| {
-        Error::input(format!("parameter `{name}` = {v:?}: must be anterior or lateral"))
+        Error::input(format!(
+            "parameter `{name}` = {v:?}: must be anterior or lateral"
+        ))
     })
 }
 
@@ -120,8 +123,14 @@ pub fn baseline_job(
                 m.insert(metrics::name("eR", k, &suffix), s.e_r[k]);
             }
         }
-        m.insert(format!("track_diverged{suffix}"), f64::from(u8::from(t.health.diverged)));
-        m.insert(format!("frames_with_residuals{suffix}"), d.frames_with_residuals as f64);
+        m.insert(
+            format!("track_diverged{suffix}"),
+            f64::from(u8::from(t.health.diverged)),
+        );
+        m.insert(
+            format!("frames_with_residuals{suffix}"),
+            d.frames_with_residuals as f64,
+        );
     }
     metrics::solver_metrics(&mut m, &markers);
     Ok(JobOutput {
@@ -131,7 +140,10 @@ pub fn baseline_job(
 }
 
 fn health_metrics(m: &mut BTreeMap<String, f64>, t: &Tracked) {
-    m.insert("track_diverged".into(), f64::from(u8::from(t.health.diverged)));
+    m.insert(
+        "track_diverged".into(),
+        f64::from(u8::from(t.health.diverged)),
+    );
     m.insert("track_nis_inertial".into(), t.health.nis_inertial);
     m.insert("track_nis_heading".into(), t.health.nis_heading);
     m.insert(
@@ -165,7 +177,10 @@ fn grf_metrics(m: &mut BTreeMap<String, f64>, base: &DynamicsResult, d: &Dynamic
             if b.force[2] < STANCE_MIN_FZ_BW || !b.cop.iter().chain(&o.cop).all(|v| v.is_finite()) {
                 continue;
             }
-            let (dx, dy) = ((o.cop[0] - b.cop[0]) * 1000.0, (o.cop[1] - b.cop[1]) * 1000.0);
+            let (dx, dy) = (
+                (o.cop[0] - b.cop[0]) * 1000.0,
+                (o.cop[1] - b.cop[1]) * 1000.0,
+            );
             abs_ap += dx.abs();
             abs_ml += dy.abs();
             ap += dx;
@@ -183,11 +198,24 @@ fn grf_metrics(m: &mut BTreeMap<String, f64>, base: &DynamicsResult, d: &Dynamic
 }
 
 /// Joint-angle RMSE per hip, knee, ankle and subtalar coordinate against the baseline.
-fn angle_metrics(m: &mut BTreeMap<String, f64>, ctx: &TrialContext, base: &[Vec<f64>], q: &[Vec<f64>]) {
+fn angle_metrics(
+    m: &mut BTreeMap<String, f64>,
+    ctx: &TrialContext,
+    base: &[Vec<f64>],
+    q: &[Vec<f64>],
+) {
     for (k, c) in ctx.reference.model.coords.iter().enumerate() {
-        if !["hip_", "knee_angle_", "ankle_angle_", "subtalar_angle_", "pelvis_tilt", "pelvis_list", "pelvis_rotation"]
-            .iter()
-            .any(|p| c.name.starts_with(p))
+        if ![
+            "hip_",
+            "knee_angle_",
+            "ankle_angle_",
+            "subtalar_angle_",
+            "pelvis_tilt",
+            "pelvis_list",
+            "pelvis_rotation",
+        ]
+        .iter()
+        .any(|p| c.name.starts_with(p))
         {
             continue;
         }
@@ -196,9 +224,18 @@ fn angle_metrics(m: &mut BTreeMap<String, f64>, ctx: &TrialContext, base: &[Vec<
             continue;
         }
         // Angles compared modulo a turn (a heading may start a turn apart).
-        let wrap = |d: f64| (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-        let ss: f64 = base.iter().zip(q).map(|(a, b)| wrap(a[k] - b[k]).powi(2)).sum();
-        m.insert(format!("rmse_deg_{}", c.name), (ss / n as f64).sqrt().to_degrees());
+        let wrap = |d: f64| {
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        };
+        let ss: f64 = base
+            .iter()
+            .zip(q)
+            .map(|(a, b)| wrap(a[k] - b[k]).powi(2))
+            .sum();
+        m.insert(
+            format!("rmse_deg_{}", c.name),
+            (ss / n as f64).sqrt().to_degrees(),
+        );
     }
 }
 
@@ -219,8 +256,12 @@ fn activation_metrics(
     let rate = ctx.trial.marker_rate_hz;
     let nm = base.muscle_names.len();
     let series = |r: &DynamicsResult, i: usize| -> Result<Vec<f64>> {
-        let x: Vec<f64> = frames.iter().map(|&f| r.frames[f].activation.get(i).copied().unwrap_or(0.0)).collect();
-        i2s_biomech::numeric::filter::lowpass(&x, 5.0, rate).map_err(|e| Error::input(e.to_string()))
+        let x: Vec<f64> = frames
+            .iter()
+            .map(|&f| r.frames[f].activation.get(i).copied().unwrap_or(0.0))
+            .collect();
+        i2s_biomech::numeric::filter::lowpass(&x, 5.0, rate)
+            .map_err(|e| Error::input(e.to_string()))
     };
     let f0 = ctx.muscles.f0();
     let total_f0: f64 = f0.iter().take(nm).sum();
@@ -249,7 +290,10 @@ fn activation_metrics(
     for (name, (s, n)) in per {
         m.insert(format!("r_act_{name}"), s / n as f64);
     }
-    m.insert("r_activation_total".into(), i2s_biomech::numeric::stats::pearson(&td, &tb));
+    m.insert(
+        "r_activation_total".into(),
+        i2s_biomech::numeric::stats::pearson(&td, &tb),
+    );
     Ok(())
 }
 
@@ -285,7 +329,11 @@ mod tests {
         };
         let m = sample_job(&ctx, &s, &zero, 9).unwrap().metrics;
         for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
-            assert!((m[&format!("r_{c}")] - 1.0).abs() < 1e-12, "{c}: {}", m[&format!("r_{c}")]);
+            assert!(
+                (m[&format!("r_{c}")] - 1.0).abs() < 1e-12,
+                "{c}: {}",
+                m[&format!("r_{c}")]
+            );
             assert!(m[&format!("eR_{c}")].abs() < 1e-12);
         }
         assert!(m["rmse_deg_knee_angle_r"].abs() < 1e-12);
@@ -296,9 +344,165 @@ mod tests {
         };
         let m = sample_job(&ctx, &s, &lat, 9).unwrap().metrics;
         assert!(m["r_fz"] < 1.0 && m["r_fz"] > 0.0, "{}", m["r_fz"]);
-        assert!(m["rmse_deg_ankle_angle_r"] > 3.0, "{}", m["rmse_deg_ankle_angle_r"]);
-        for k in ["r_fz_right", "eR_my_left", "cop_dev_ap_mm", "r_act_soleus", "track_diverged"] {
+        assert!(
+            m["rmse_deg_ankle_angle_r"] > 3.0,
+            "{}",
+            m["rmse_deg_ankle_angle_r"]
+        );
+        for k in [
+            "r_fz_right",
+            "eR_my_left",
+            "cop_dev_ap_mm",
+            "r_act_soleus",
+            "track_diverged",
+        ] {
             assert!(m.contains_key(k), "{k}");
         }
     }
+}
+
+/// The report of an I2S study: per group of samples (systematic: segment and
+/// configuration; Monte Carlo: all), x̄ x̃ x̌ x̂ s and the 95 % bootstrap CI of x̄ for r and
+/// e_R per component (thesis tables 4.5/4.6, 4.9/4.10), and, where the samples vary
+/// them, r(|θ_seg|, e_R) and r(|θ_lat|, e_R) per component (tables 4.7/4.8).
+pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
+    use crate::job::JobState;
+    use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary};
+    use std::fmt::Write as _;
+    let samples: Vec<&crate::job::ExportRow> = rows
+        .iter()
+        .filter(|r| !r.baseline && r.status == JobState::Done)
+        .collect();
+    let diverged = samples
+        .iter()
+        .filter(|r| r.metrics.get("track_diverged").copied().flatten() == Some(1.0))
+        .count();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} samples done, {diverged} with a diverged track (health only, no GRF metrics)",
+        samples.len()
+    );
+    let mut groups: BTreeMap<String, Vec<&crate::job::ExportRow>> = BTreeMap::new();
+    for r in &samples {
+        let key: Vec<String> = group_by
+            .iter()
+            .map(|g| {
+                r.params
+                    .get(*g)
+                    .map(|v| {
+                        v.as_str()
+                            .map(str::to_string)
+                            .unwrap_or_else(|| v.to_string())
+                    })
+                    .unwrap_or_default()
+            })
+            .collect();
+        groups.entry(key.join(" ")).or_default().push(r);
+    }
+    let metric = |r: &crate::job::ExportRow, k: &str| {
+        r.metrics
+            .get(k)
+            .copied()
+            .flatten()
+            .filter(|v| v.is_finite())
+    };
+    for (key, rs) in &groups {
+        let title = if key.is_empty() {
+            "all samples".to_string()
+        } else {
+            key.clone()
+        };
+        let _ = writeln!(s, "\n{title} ({} samples)", rs.len());
+        let _ = writeln!(
+            s,
+            "{:<12}{}",
+            "",
+            metrics::COMPONENTS
+                .iter()
+                .map(|c| format!("{c:>9}"))
+                .collect::<String>()
+        );
+        for prefix in ["r", "eR"] {
+            let cols: Vec<Vec<f64>> = (0..6)
+                .map(|c| {
+                    rs.iter()
+                        .filter_map(|r| metric(r, &metrics::name(prefix, c, "")))
+                        .collect()
+                })
+                .collect();
+            if cols.iter().all(|v| v.is_empty()) {
+                continue;
+            }
+            let sums: Vec<[f64; 5]> = cols
+                .iter()
+                .map(|v| {
+                    if v.is_empty() {
+                        [f64::NAN; 5]
+                    } else {
+                        summary(v)
+                    }
+                })
+                .collect();
+            for (i, label) in ["x̄", "x̃", "x̌", "x̂", "s"].iter().enumerate() {
+                let _ = writeln!(
+                    s,
+                    "{:<12}{}",
+                    format!("{prefix} {label}"),
+                    sums.iter()
+                        .map(|x| format!("{:>9.3}", x[i]))
+                        .collect::<String>()
+                );
+            }
+            let ci: Vec<String> = cols
+                .iter()
+                .map(|v| {
+                    if v.len() < 2 {
+                        format!("{:>9}", "–")
+                    } else {
+                        let (lo, hi) = bootstrap_ci(v, 1000, 7);
+                        format!("{:>9}", format!("±{:.3}", 0.5 * (hi - lo)))
+                    }
+                })
+                .collect();
+            let _ = writeln!(s, "{:<12}{}", format!("{prefix} CI95 x̄"), ci.join(""));
+        }
+        for (axis, label) in [("theta_seg_deg", "|θ_seg|"), ("theta_lat_deg", "|θ_lat|")] {
+            let pairs: Vec<(f64, Vec<Option<f64>>)> = rs
+                .iter()
+                .filter_map(|r| {
+                    r.params.get(axis).and_then(|v| v.as_f64()).map(|t| {
+                        (
+                            t.abs(),
+                            (0..6)
+                                .map(|c| metric(r, &metrics::name("eR", c, "")))
+                                .collect(),
+                        )
+                    })
+                })
+                .collect();
+            if pairs.len() < 3 || pairs.iter().all(|(t, _)| *t == pairs[0].0) {
+                continue;
+            }
+            let row: String = (0..6)
+                .map(|c| {
+                    let (x, y): (Vec<f64>, Vec<f64>) = pairs
+                        .iter()
+                        .filter_map(|(t, m)| m[c].map(|v| (*t, v)))
+                        .unzip();
+                    format!("{:>9.3}", pearson(&x, &y))
+                })
+                .collect();
+            let _ = writeln!(s, "{:<12}{row}", format!("r({label},eR)"));
+        }
+        let act: Vec<f64> = rs
+            .iter()
+            .filter_map(|r| metric(r, "r_activation_total"))
+            .collect();
+        if !act.is_empty() {
+            let [mean, med, min, max, sd] = summary(&act);
+            let _ = writeln!(s, "total activation r (strength-weighted): x̄ {mean:.3} x̃ {med:.3} x̌ {min:.3} x̂ {max:.3} s {sd:.3}");
+        }
+    }
+    s
 }

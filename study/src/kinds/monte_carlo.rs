@@ -118,6 +118,14 @@ impl Kind for MonteCarlo {
         1 + spec.monte_carlo.as_ref().map(|m| m.n).unwrap_or(0)
     }
 
+    fn report(&self, rows: &[crate::job::ExportRow]) -> String {
+        let mut s = i2s::report(rows, &[]);
+        s.push_str(
+            "thesis (tables 4.9/4.10, §4.2.5): mean r of Fz .99 at ±6°, .96 at ±12°; total activation r .86 at ±6°, .70 at ±12°\n",
+        );
+        s
+    }
+
     fn run(
         &self,
         cache: &ContextCache,
@@ -183,7 +191,11 @@ pub fn sample_params(spec: &StudySpec, index: u64) -> Value {
     };
     let config = match mc.params.get("config") {
         Some(d) => draw(d, &mut rng),
-        None => json!(if rng.gen_bool(0.5) { "anterior" } else { "lateral" }),
+        None => json!(if rng.gen_bool(0.5) {
+            "anterior"
+        } else {
+            "lateral"
+        }),
     };
     m.insert("config".into(), config);
     for sensor in LOWER_BODY_MOUNTS {

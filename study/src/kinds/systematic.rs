@@ -89,6 +89,10 @@ impl Kind for Systematic {
         spec::baseline_then_grid(spec)
     }
 
+    fn report(&self, rows: &[crate::job::ExportRow]) -> String {
+        i2s::report(rows, &["segment", "config"])
+    }
+
     fn job_count(&self, spec: &StudySpec) -> u64 {
         1 + spec::grid_size(spec)
     }
