@@ -13,6 +13,15 @@ name = "theta_seg_deg"
 min = -12
 max = 12
 step = 2
+[[grid.axis]]
+name = "segment"
+values = ["thigh"]
+[[grid.axis]]
+name = "config"
+values = ["anterior"]
+[[grid.axis]]
+name = "theta_lat_deg"
+values = [0]
 "#;
 
 fn run_with(dir: &Path, text: &str) -> (bool, String) {
@@ -139,16 +148,21 @@ fn unknown_study_and_missing_database_are_clear_errors() {
     );
 }
 
-/// A valid study of a kind this build's workers do not run: `run` says so (kind and the
-/// missing stages) before it writes anything, instead of waiting for ever.
+/// A systematic study naming a segment or configuration this build does not have is
+/// refused with the file, axis and value named, before anything is written.
 #[test]
-fn run_refuses_a_kind_its_local_workers_cannot_run() {
+fn systematic_axes_with_unknown_values_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("walk.c3d"), b"not really a c3d").unwrap();
-    let (ok, err) = run_with(dir.path(), GOOD);
-    assert!(!ok, "a systematic study ran on a build without tracking");
-    for n in ["study.toml", "systematic", "IMU simulation"] {
-        assert!(err.contains(n), "message lacks {n:?}: {err}");
+    for (from, to, needle) in [
+        ("\"thigh\"", "\"elbow\"", "elbow"),
+        ("\"anterior\"", "\"medial\"", "medial"),
+    ] {
+        let (ok, err) = run_with(dir.path(), &GOOD.replace(from, to));
+        assert!(!ok, "accepted {to}");
+        for n in ["study.toml", "grid.axis", needle] {
+            assert!(err.contains(n), "message lacks {n:?}: {err}");
+        }
+        assert!(!dir.path().join("q.db").exists(), "database written");
     }
-    assert!(!dir.path().join("q.db").exists(), "database written");
 }

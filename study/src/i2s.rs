@@ -297,70 +297,6 @@ fn activation_metrics(
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::context::TrialContext;
-    use i2s_biomech::testdata;
-
-    fn context() -> TrialContext {
-        let s = PipelineSettings::default();
-        TrialContext::build(
-            testdata::bytes(),
-            testdata::PATH,
-            &testdata::bundled_marker_set(),
-            &s,
-            None,
-            None,
-        )
-        .unwrap()
-    }
-
-    /// A sample without errors is its baseline (same noise seed): r = 1 and e_R = 0 on
-    /// every component, zero angle errors; a 10° θ_lat on the lateral right shank is not,
-    /// and its metrics carry the names the reports read.
-    #[test]
-    fn an_error_free_sample_equals_its_baseline_and_an_error_does_not() {
-        let ctx = context();
-        let s = PipelineSettings::default();
-        let zero = I2sSample {
-            config: Configuration::Lateral,
-            errors: vec![("shank_r".into(), I2sError::default())],
-        };
-        let m = sample_job(&ctx, &s, &zero, 9).unwrap().metrics;
-        for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
-            assert!(
-                (m[&format!("r_{c}")] - 1.0).abs() < 1e-12,
-                "{c}: {}",
-                m[&format!("r_{c}")]
-            );
-            assert!(m[&format!("eR_{c}")].abs() < 1e-12);
-        }
-        assert!(m["rmse_deg_knee_angle_r"].abs() < 1e-12);
-        assert!((m["r_activation_total"] - 1.0).abs() < 1e-9);
-        let lat = I2sSample {
-            config: Configuration::Lateral,
-            errors: vec![("shank_r".into(), I2sError::from_degrees(0.0, 10.0))],
-        };
-        let m = sample_job(&ctx, &s, &lat, 9).unwrap().metrics;
-        assert!(m["r_fz"] < 1.0 && m["r_fz"] > 0.0, "{}", m["r_fz"]);
-        assert!(
-            m["rmse_deg_ankle_angle_r"] > 3.0,
-            "{}",
-            m["rmse_deg_ankle_angle_r"]
-        );
-        for k in [
-            "r_fz_right",
-            "eR_my_left",
-            "cop_dev_ap_mm",
-            "r_act_soleus",
-            "track_diverged",
-        ] {
-            assert!(m.contains_key(k), "{k}");
-        }
-    }
-}
-
 /// The report of an I2S study: per group of samples (systematic: segment and
 /// configuration; Monte Carlo: all), x̄ x̃ x̌ x̂ s and the 95 % bootstrap CI of x̄ for r and
 /// e_R per component (thesis tables 4.5/4.6, 4.9/4.10), and, where the samples vary
@@ -505,4 +441,68 @@ pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::context::TrialContext;
+    use i2s_biomech::testdata;
+
+    fn context() -> TrialContext {
+        let s = PipelineSettings::default();
+        TrialContext::build(
+            testdata::bytes(),
+            testdata::PATH,
+            &testdata::bundled_marker_set(),
+            &s,
+            None,
+            None,
+        )
+        .unwrap()
+    }
+
+    /// A sample without errors is its baseline (same noise seed): r = 1 and e_R = 0 on
+    /// every component, zero angle errors; a 10° θ_lat on the lateral right shank is not,
+    /// and its metrics carry the names the reports read.
+    #[test]
+    fn an_error_free_sample_equals_its_baseline_and_an_error_does_not() {
+        let ctx = context();
+        let s = PipelineSettings::default();
+        let zero = I2sSample {
+            config: Configuration::Lateral,
+            errors: vec![("shank_r".into(), I2sError::default())],
+        };
+        let m = sample_job(&ctx, &s, &zero, 9).unwrap().metrics;
+        for c in ["fx", "fy", "fz", "mx", "my", "mz"] {
+            assert!(
+                (m[&format!("r_{c}")] - 1.0).abs() < 1e-12,
+                "{c}: {}",
+                m[&format!("r_{c}")]
+            );
+            assert!(m[&format!("eR_{c}")].abs() < 1e-12);
+        }
+        assert!(m["rmse_deg_knee_angle_r"].abs() < 1e-12);
+        assert!((m["r_activation_total"] - 1.0).abs() < 1e-9);
+        let lat = I2sSample {
+            config: Configuration::Lateral,
+            errors: vec![("shank_r".into(), I2sError::from_degrees(0.0, 10.0))],
+        };
+        let m = sample_job(&ctx, &s, &lat, 9).unwrap().metrics;
+        assert!(m["r_fz"] < 1.0 && m["r_fz"] > 0.0, "{}", m["r_fz"]);
+        assert!(
+            m["rmse_deg_ankle_angle_r"] > 3.0,
+            "{}",
+            m["rmse_deg_ankle_angle_r"]
+        );
+        for k in [
+            "r_fz_right",
+            "eR_my_left",
+            "cop_dev_ap_mm",
+            "r_act_soleus",
+            "track_diverged",
+        ] {
+            assert!(m.contains_key(k), "{k}");
+        }
+    }
 }

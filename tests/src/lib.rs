@@ -228,14 +228,20 @@ pub async fn wait_finished(
 /// validation study's axes must be pipeline settings: its axis is `max_gap_frames`
 /// (any count is valid), the others' a free parameter `x`.
 pub fn grid_spec(name: &str, kind: &str, n: usize, extra: &str) -> String {
-    let axis = if kind == "validation" {
-        "max_gap_frames"
+    let (axis, fixed) = if kind == "validation" {
+        ("max_gap_frames", "")
     } else {
-        "x"
+        // A systematic study's other three axes, one value each: n samples.
+        (
+            "theta_seg_deg",
+            "[[grid.axis]]\nname = \"segment\"\nvalues = [\"thigh\"]\n\
+             [[grid.axis]]\nname = \"config\"\nvalues = [\"anterior\"]\n\
+             [[grid.axis]]\nname = \"theta_lat_deg\"\nvalues = [0]\n",
+        )
     };
     format!(
         "name = \"{name}\"\nseed = 42\nkind = \"{kind}\"\ntrials = [\"trial.bin\"]\nmax_attempts = 3\n{extra}\n\
-         [[grid.axis]]\nname = \"{axis}\"\nmin = 0\nmax = {}\nstep = 1\n",
+         [[grid.axis]]\nname = \"{axis}\"\nmin = 0\nmax = {}\nstep = 1\n{fixed}",
         n - 1
     )
 }

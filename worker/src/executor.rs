@@ -154,8 +154,8 @@ mod tests {
             "after the file appeared, its content decides: {e}"
         );
         // What this build cannot do — another build may: retried.
-        let e = run("systematic", json!({}), &garbage);
-        assert!(e.retry && e.message.contains("systematic"), "{e}");
+        let e = run("sideways", json!({}), &garbage);
+        assert!(e.retry && e.message.contains("sideways"), "{e}");
         let e = run(
             "validation",
             json!({ "friction_model": "sphere" }),

@@ -27,7 +27,10 @@ pub async fn populate(q: &Queue, studies: usize, jobs: u64) -> Result<()> {
         }
         let text = format!(
             "name = \"{name}\"\nseed = {i}\nkind = \"systematic\"\ntrials = [\"bench.bin\"]\n\
-             [[grid.axis]]\nname = \"x\"\nmin = 0\nmax = {}\nstep = 1\n",
+             [[grid.axis]]\nname = \"theta_seg_deg\"\nmin = 0\nmax = {}\nstep = 1\n\
+             [[grid.axis]]\nname = \"segment\"\nvalues = [\"thigh\"]\n\
+             [[grid.axis]]\nname = \"config\"\nvalues = [\"anterior\"]\n\
+             [[grid.axis]]\nname = \"theta_lat_deg\"\nvalues = [0]\n",
             jobs.saturating_sub(2)
         );
         q.submit(spec::prepare(&text, "bench.toml", &inputs)?)

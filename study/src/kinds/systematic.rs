@@ -63,9 +63,7 @@ impl Kind for Systematic {
                 let ok = match a.name.as_str() {
                     "segment" => v.as_str().is_some_and(|s| SEGMENTS.contains(&s)),
                     "config" => v.as_str().and_then(Configuration::parse).is_some(),
-                    "theta_seg_deg" | "theta_lat_deg" => {
-                        v.as_f64().is_some_and(|x| x.is_finite() && x.abs() <= 90.0)
-                    }
+                    "theta_seg_deg" | "theta_lat_deg" => v.as_f64().is_some_and(f64::is_finite),
                     _ => true,
                 };
                 if !ok {
@@ -76,7 +74,7 @@ impl Kind for Systematic {
                         match a.name.as_str() {
                             "segment" => "must be pelvis, thigh, shank or foot",
                             "config" => "must be anterior or lateral",
-                            _ => "must be an angle in degrees within ±90",
+                            _ => "must be an angle in degrees",
                         },
                     ));
                 }
