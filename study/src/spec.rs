@@ -419,10 +419,16 @@ trials = ["walk.c3d"]
 name = "segment"
 values = ["pelvis", "thigh"]
 [[grid.axis]]
-name = "theta"
+name = "theta_seg_deg"
 min = -12
 max = 12
 step = 2
+[[grid.axis]]
+name = "config"
+values = ["anterior"]
+[[grid.axis]]
+name = "theta_lat_deg"
+values = [0.0]
 "#;
 
     fn contents() -> BTreeMap<String, Vec<u8>> {
@@ -437,8 +443,9 @@ step = 2
         assert_eq!(job_count(&spec), jobs.len() as u64);
         assert!(jobs[0].baseline && jobs[0].depends_on.is_none());
         assert!(jobs[1..].iter().all(|j| j.depends_on == Some(0)));
-        assert_eq!(jobs[1].params, json!({"segment": "pelvis", "theta": -12.0}));
-        assert_eq!(jobs[26].params, json!({"segment": "thigh", "theta": 12.0}));
+        let p = |seg: &str, t: f64| json!({"segment": seg, "theta_seg_deg": t, "config": "anterior", "theta_lat_deg": 0.0});
+        assert_eq!(jobs[1].params, p("pelvis", -12.0));
+        assert_eq!(jobs[26].params, p("thigh", 12.0));
         // No duplicated samples.
         let set: std::collections::BTreeSet<String> =
             jobs.iter().map(|j| j.params.to_string()).collect();
@@ -495,6 +502,10 @@ n = 50
 distribution = "uniform"
 min = -12
 max = 12
+[monte_carlo.params.theta_lat_deg]
+distribution = "uniform"
+min = -6
+max = 6
 [monte_carlo.params.config]
 distribution = "choice"
 values = ["anterior", "lateral"]
@@ -505,9 +516,21 @@ values = ["anterior", "lateral"]
         assert_eq!(a, b);
         assert_eq!(a.len(), 51);
         for j in &a[1..] {
-            let th = j.params["theta_seg_deg"].as_f64().unwrap();
-            assert!((-12.0..=12.0).contains(&th));
+            for sensor in crate::i2s::LOWER_BODY_MOUNTS {
+                let th = j.params[format!("{sensor}_theta_seg_deg")]
+                    .as_f64()
+                    .unwrap();
+                assert!((-12.0..=12.0).contains(&th));
+                let tl = j.params[format!("{sensor}_theta_lat_deg")]
+                    .as_f64()
+                    .unwrap();
+                assert!((-6.0..=6.0).contains(&tl));
+            }
+            assert!(["anterior", "lateral"].contains(&j.params["config"].as_str().unwrap()));
         }
+        // Sample k is the same whatever n is.
+        let fewer = parse_spec(&t.replace("n = 50", "n = 10"), "mc.toml").unwrap();
+        assert_eq!(enumerate(&fewer)[..], a[..11]);
         // Different indices draw differently.
         assert_ne!(a[1].params, a[2].params);
     }
