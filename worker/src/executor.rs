@@ -124,7 +124,9 @@ mod tests {
         // The kinds this build runs are what it announces.
         assert_eq!(
             PipelineExecutor::default().kinds(),
-            vec!["validation".to_string(), "foot_posture".to_string()]
+            ["validation", "foot_posture", "systematic", "monte_carlo"]
+                .map(String::from)
+                .to_vec()
         );
         let dir = tempfile::tempdir().unwrap();
         let garbage = dir.path().join("garbage.c3d");
