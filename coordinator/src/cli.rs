@@ -24,7 +24,7 @@ pub fn status_line(s: &StudyInfo) -> String {
         .map(|k| format!("{k} {}", s.count(k)))
         .collect();
     let eta = match s.eta_seconds {
-        Some(e) if s.state == StudyState::Active => format!(", ETA {}", fmt_secs(e)),
+        Some(e) if s.state == StudyState::Active => format!(", ETA {}", crate::human::fmt_secs(e)),
         _ => String::new(),
     };
     let open = s.job_count.saturating_sub(s.finished_jobs());
@@ -46,17 +46,6 @@ pub fn status_line(s: &StudyInfo) -> String {
         counts.join(", "),
         s.jobs_per_second
     )
-}
-
-/// A duration for people: seconds, minutes or hours.
-pub(crate) fn fmt_secs(s: f64) -> String {
-    if s < 120.0 {
-        format!("{s:.0} s")
-    } else if s < 7200.0 {
-        format!("{:.1} min", s / 60.0)
-    } else {
-        format!("{:.1} h", s / 3600.0)
-    }
 }
 
 /// Full status text: the line plus failures with their errors.
@@ -102,7 +91,7 @@ impl Progress {
                     s.jobs_per_second,
                     s.count(JobState::Failed),
                     s.eta_seconds
-                        .map(|e| format!(", ETA {}", fmt_secs(e)))
+                        .map(|e| format!(", ETA {}", crate::human::fmt_secs(e)))
                         .unwrap_or_default()
                 ));
             }

@@ -8,6 +8,7 @@ pub mod cli;
 pub mod error;
 pub mod export;
 pub mod http;
+mod human;
 pub mod queue;
 pub mod server;
 pub mod telemetry;

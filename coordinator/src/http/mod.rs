@@ -484,7 +484,7 @@ fn progress_svg(rows: &[queue::ExportRow]) -> Option<String> {
             pts.push_str(&format!(" {x:.1},{y:.1}"));
         }
     }
-    let dur = crate::cli::fmt_secs(span);
+    let dur = crate::human::fmt_secs(span);
     Some(format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" \
          font-family=\"sans-serif\" font-size=\"11\">\

@@ -44,7 +44,7 @@ fn fmt_time(t: Option<f64>) -> String {
             if ago < 0.5 {
                 "now".into()
             } else {
-                format!("{} ago", crate::cli::fmt_secs(ago))
+                format!("{} ago", crate::human::fmt_secs(ago))
             }
         }
         None => "—".into(),
@@ -53,7 +53,7 @@ fn fmt_time(t: Option<f64>) -> String {
 
 fn eta(info: &crate::queue::StudyInfo) -> String {
     match info.eta_seconds {
-        Some(e) if info.state == StudyState::Active => crate::cli::fmt_secs(e),
+        Some(e) if info.state == StudyState::Active => crate::human::fmt_secs(e),
         Some(_) => "—".into(),
         None => "unknown".into(),
     }
