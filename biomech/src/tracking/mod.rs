@@ -23,10 +23,9 @@
 //! leaves the extra DoFs free (thesis §4.2.4).
 //!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
-//! `F = [[1, T, T²/2], [0, 1, T], [0, 0, φ]]` and
+//! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
 //! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
-//! (σ_j = 100 rad/s³/√Hz for rotations, 20 m/s³/√Hz for the pelvis translations; φ = 1,
-//! or `e^{−T/τ}` for the translations with `acceleration_time_constant_s` τ),
+//! (σ_j = 100 rad/s³/√Hz for rotations, 20 m/s³/√Hz for the pelvis translations),
 //! block-diagonal, applied to `P` by row and column operations (no dense `F P Fᵀ`).
 //!
 //! **Measurements** per sensor (eq. 2.28–2.30) through the forward kinematics and
@@ -45,7 +44,7 @@
 //! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.2 m/s) and
 //! ground-height (sd 5 cm, `z = ground_height_m`) virtual measurements. Which point:
 //! `contact_points` = `centre` (default: the centroid of heel, 1st and 5th metatarsal
-//! heads), `heel_and_metatarsals` (the thesis' three points) or `lowest`. The three
+//! heads) or `heel_and_metatarsals` (the thesis' three points). The three
 //! points fought the reference: in the bundled walk's marker-based kinematics the
 //! detected stance feet are 1–2 cm off flat and move at 2–14 cm/s, and holding all three
 //! still and on the floor cost up to 2.9° of hip rotation on the thesis' walk 3; the
@@ -105,19 +104,10 @@ pub struct TrackerSettings {
     pub jerk_rotation: f64,
     /// White-jerk density of the pelvis translations, m/s³/√Hz.
     pub jerk_translation: f64,
-    /// Time constant, s, with which the translations' accelerations revert to zero (a
-    /// first-order Gauss–Markov acceleration; 0 = constant acceleration). A whole-body
-    /// tilt reads like a horizontal acceleration on every accelerometer; the reversion
-    /// makes a lasting one implausible, so the tilt becomes observable.
-    pub acceleration_time_constant_s: f64,
     /// Measurement standard deviations: gyroscope rad/s, accelerometer m/s², heading rad.
     pub gyro_sd: f64,
     pub acc_sd: f64,
     pub heading_sd: f64,
-    /// Extra accelerometer noise per m/s² of predicted kinematic acceleration: the
-    /// accelerometer counts as an inclinometer where the segment barely accelerates.
-    /// Off by default: 0.3 left the pelvis pitch loose (hip flexion 3° off, error-free).
-    pub acc_dynamic_fraction: f64,
     /// Contact detection on the foot sensor.
     pub contact_gyro_max: f64,
     pub contact_acc_max: f64,
@@ -156,9 +146,6 @@ pub enum ContactPoints {
     /// Their centroid only: holds the foot's place, leaves its orientation to the
     /// sensors.
     Centre,
-    /// The lowest of the three each sample: the pivot while the foot rolls over the
-    /// heel or the metatarsal heads, one point in flat foot.
-    Lowest,
 }
 
 impl Default for TrackerSettings {
@@ -168,11 +155,9 @@ impl Default for TrackerSettings {
             passes: 1,
             jerk_rotation: 100.0,
             jerk_translation: 20.0,
-            acceleration_time_constant_s: 0.5,
             gyro_sd: 0.005,
             acc_sd: 0.05,
             heading_sd: 0.02,
-            acc_dynamic_fraction: 0.0,
             contact_gyro_max: 1.0,
             contact_acc_max: 2.0,
             contact_min_samples: 4,
@@ -220,19 +205,6 @@ impl TrackerSettings {
                     "must be a positive number of radians",
                 ));
             }
-        }
-        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        if !(non_negative(self.acceleration_time_constant_s)
-            && non_negative(self.acc_dynamic_fraction))
-        {
-            return Err(Error::setting(
-                "tracker.acceleration_time_constant_s / acc_dynamic_fraction",
-                format!(
-                    "{} / {}",
-                    self.acceleration_time_constant_s, self.acc_dynamic_fraction
-                ),
-                "must be finite numbers ≥ 0",
-            ));
         }
         if self.passes == 0 || self.passes > 8 {
             return Err(Error::setting(
@@ -365,7 +337,7 @@ impl<'a> Evaluator<'a> {
         let pick = |s: usize| -> Result<Vec<Vector3<f64>>> {
             let p = foot_points(model, s)?;
             Ok(match which {
-                ContactPoints::HeelAndMetatarsals | ContactPoints::Lowest => p.to_vec(),
+                ContactPoints::HeelAndMetatarsals => p.to_vec(),
                 ContactPoints::Centre => vec![(p[0] + p[1] + p[2]) / 3.0],
             })
         };
@@ -469,13 +441,12 @@ struct Filter {
 
 impl Filter {
     /// `P ← F P Fᵀ + Q`, `x ← F x` for the constant-acceleration blocks.
-    fn predict(&mut self, t: f64, sigma: &[f64], decay: &[f64]) {
+    fn predict(&mut self, t: f64, sigma: &[f64]) {
         let n = self.n;
         let x = &mut self.x;
         for k in 0..n {
             x[k] += t * x[n + k] + 0.5 * t * t * x[2 * n + k];
             x[n + k] += t * x[2 * n + k];
-            x[2 * n + k] *= decay[k];
         }
         let p = &mut self.p;
         let nn = 3 * n;
@@ -489,11 +460,6 @@ impl Filter {
                 let v = p[(n + k, c)] + t * p[(2 * n + k, c)];
                 p[(n + k, c)] = v;
             }
-            if decay[k] != 1.0 {
-                for c in 0..nn {
-                    p[(2 * n + k, c)] *= decay[k];
-                }
-            }
         }
         // Columns, the same.
         for k in 0..n {
@@ -504,11 +470,6 @@ impl Filter {
             for r in 0..nn {
                 let v = p[(r, n + k)] + t * p[(r, 2 * n + k)];
                 p[(r, n + k)] = v;
-            }
-            if decay[k] != 1.0 {
-                for r in 0..nn {
-                    p[(r, 2 * n + k)] *= decay[k];
-                }
             }
         }
         let (t2, t3, t4, t5) = (t * t, t * t * t, t.powi(4), t.powi(5));
@@ -608,48 +569,56 @@ pub fn track(
         let mut fixed = fixed.to_vec();
         locked.resize(tm.nq(), false);
         fixed.resize(tm.nq(), 0.0);
-        let mut t = track_passes(&tm, placements, signals, &locked, &fixed, &added, settings)?;
+        let problem = Problem {
+            model: &tm,
+            placements,
+            signals,
+            locked: &locked,
+            fixed: &fixed,
+            extra: &added,
+        };
+        let mut t = track_passes(&problem, settings)?;
         for q in &mut t.q {
             q.truncate(nq);
         }
         return Ok(t);
     }
-    track_passes(model, placements, signals, locked, fixed, &[], settings)
+    let problem = Problem {
+        model,
+        placements,
+        signals,
+        locked,
+        fixed,
+        extra: &[],
+    };
+    track_passes(&problem, settings)
+}
+
+/// What a track is computed from: the tracking model, the nominal placements, the
+/// signals, the coordinates held at fixed values, and the extra DoFs of soft or
+/// unconstrained joints ([`with_extra_dofs`]).
+#[derive(Clone, Copy)]
+struct Problem<'a> {
+    model: &'a Model,
+    placements: &'a [Placement],
+    signals: &'a ImuSignals,
+    locked: &'a [bool],
+    fixed: &'a [f64],
+    extra: &'a [usize],
 }
 
 /// One pass, or (smoother on, `passes` = 2) a second one started from the first's
 /// smoothed initial state: the global tilt is only weakly observable during gait (a tilt
 /// and a horizontal acceleration read alike on every accelerometer), so a start from
 /// TRIAD in mid-stride leaves a slowly decaying offset that a restart removes.
-fn track_passes(
-    model: &Model,
-    placements: &[Placement],
-    signals: &ImuSignals,
-    locked: &[bool],
-    fixed: &[f64],
-    laxity: &[usize],
-    settings: &TrackerSettings,
-) -> Result<Track> {
-    let (mut t, mut x0) = track_on(
-        model, placements, signals, locked, fixed, laxity, settings, None,
-    )?;
+fn track_passes(problem: &Problem, settings: &TrackerSettings) -> Result<Track> {
+    let (mut t, mut x0) = track_on(problem, settings, None)?;
     if settings.smoother {
         for _ in 1..settings.passes {
             if t.health.diverged {
                 break;
             }
-            let (t2, x2) = track_on(
-                model,
-                placements,
-                signals,
-                locked,
-                fixed,
-                laxity,
-                settings,
-                Some(&x0),
-            )?;
-            t = t2;
-            x0 = x2;
+            (t, x0) = track_on(problem, settings, Some(&x0))?;
         }
     }
     Ok(t)
@@ -723,18 +692,21 @@ pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
     Ok((m, added))
 }
 
-/// [`track`] on the tracking model; `laxity` lists the soft-joint coordinates.
-#[allow(clippy::too_many_arguments)]
+/// One forward pass (and the smoother) of [`track`], from TRIAD or from `start`; returns
+/// the track and its smoothed first state.
 fn track_on(
-    model: &Model,
-    placements: &[Placement],
-    signals: &ImuSignals,
-    locked: &[bool],
-    fixed: &[f64],
-    laxity: &[usize],
+    problem: &Problem,
     settings: &TrackerSettings,
     start: Option<&DVector<f64>>,
 ) -> Result<(Track, DVector<f64>)> {
+    let Problem {
+        model,
+        placements,
+        signals,
+        locked,
+        fixed,
+        extra,
+    } = *problem;
     let nq = model.nq();
     if signals.names.len() != placements.len()
         || signals.gyro.len() != placements.len()
@@ -800,18 +772,6 @@ fn track_on(
         .collect();
     let (lo, hi) = model.bounds();
     let dt = 1.0 / signals.rate_hz;
-    // The pelvis translations' accelerations revert to zero (module doc).
-    let tau = settings.acceleration_time_constant_s;
-    let decay: Vec<f64> = is_trans
-        .iter()
-        .map(|&t| {
-            if t && tau > 0.0 {
-                (-dt / tau).exp()
-            } else {
-                1.0
-            }
-        })
-        .collect();
 
     // Normalised measured field per sensor per sample.
     let mag_unit = |i: usize, k: usize| {
@@ -869,6 +829,48 @@ fn track_on(
         }
     }
 
+    // What every sample's update blocks reuse: the state columns of each sensor's and
+    // each foot's chain, the sensor rows' noise, the heading the field points to, and the
+    // soft joints' rows (each extra DoF measured as 0: the thesis' joint constraints as
+    // virtual measurements, eq. 2.2 with their noise; none when unconstrained).
+    let block_cols = |chain: &[usize], blocks: usize| -> Vec<usize> {
+        let mut c: Vec<usize> = (0..blocks)
+            .flat_map(|b| chain.iter().map(move |&i| b * n + i))
+            .collect();
+        c.sort_unstable();
+        c
+    };
+    let sensor_cols: Vec<Vec<usize>> = ev.chain.iter().map(|c| block_cols(c, 3)).collect();
+    let foot_cols = [
+        block_cols(&ev.foot_chain[0], 2),
+        block_cols(&ev.foot_chain[1], 2),
+    ];
+    let var = [
+        settings.gyro_sd.powi(2),
+        settings.gyro_sd.powi(2),
+        settings.gyro_sd.powi(2),
+        settings.acc_sd.powi(2),
+        settings.acc_sd.powi(2),
+        settings.acc_sd.powi(2),
+        settings.heading_sd.powi(2),
+    ];
+    let want_heading = magnetic_field().y.atan2(magnetic_field().x);
+    let soft = match settings.joints {
+        JointModel::Soft { sd_rad } if !extra.is_empty() => {
+            let mut cols: Vec<usize> = extra
+                .iter()
+                .filter_map(|c| idx.iter().position(|k| k == c))
+                .collect();
+            cols.sort_unstable();
+            let mut h = DMatrix::zeros(cols.len(), 3 * n);
+            for (a, &i) in cols.iter().enumerate() {
+                h[(a, i)] = 1.0;
+            }
+            let var = vec![sd_rad.powi(2); cols.len()];
+            Some((h, cols, var))
+        }
+        _ => None,
+    };
     let smoother = settings.smoother;
     let mut store_pred: Vec<(DVector<f64>, DMatrix<f64>)> = Vec::new();
     let mut store_filt: Vec<(DVector<f64>, DMatrix<f64>)> = Vec::new();
@@ -889,7 +891,7 @@ fn track_on(
 
     for k in 0..ns {
         if k > 0 {
-            f.predict(dt, &sigma, &decay);
+            f.predict(dt, &sigma);
         }
         if smoother {
             store_pred.push((f.x.clone(), f.p.clone()));
@@ -927,14 +929,14 @@ fn track_on(
         for s in 0..placements.len() {
             let pl = &placements[s];
             let chain = &ev.chain[s];
-            let rsw = poses.body[pl.body].rotation * pl.rot;
-            let inv = rsw.inverse().to_rotation_matrix();
+            let inv = (poses.body[pl.body].rotation * pl.rot)
+                .inverse()
+                .to_rotation_matrix();
             let jw = model.angular_jacobian(&poses, pl.body);
             let jp = model.point_jacobian(&poses, pl.body, &pl.pos);
             let mut h = DMatrix::zeros(7, 3 * n);
-            let mut cols = Vec::with_capacity(3 * chain.len());
+            let cols = &sensor_cols[s];
             for &i in chain {
-                cols.extend([i, n + i, 2 * n + i]);
                 let c = idx[i];
                 let wc = inv.matrix() * Vector3::new(jw[(0, c)], jw[(1, c)], jw[(2, c)]);
                 let pc = inv.matrix() * Vector3::new(jp[(0, c)], jp[(1, c)], jp[(2, c)]);
@@ -951,34 +953,19 @@ fn track_on(
                 }
                 h[(6, i)] = dh;
             }
-            cols.sort_unstable();
             let yw = Vector3::from(signals.gyro[s][k]);
             let ya = Vector3::from(signals.acc[s][k]);
-            let want_heading = magnetic_field().y.atan2(magnetic_field().x);
             let mut r = DVector::zeros(7);
             for i in 0..3 {
                 r[i] = yw[i] - base.gyro[s][i];
                 r[3 + i] = ya[i] - base.acc[s][i];
             }
             r[6] = wrap(want_heading - base.heading[s]);
-            // The accelerometer as an inclinometer first: its noise grows with the
-            // predicted kinematic acceleration (module doc).
-            let a_kin = (rsw * base.acc[s] + gravity()).norm();
-            let va = settings.acc_sd.powi(2) + (settings.acc_dynamic_fraction * a_kin).powi(2);
-            let var = [
-                settings.gyro_sd.powi(2),
-                settings.gyro_sd.powi(2),
-                settings.gyro_sd.powi(2),
-                va,
-                va,
-                va,
-                settings.heading_sd.powi(2),
-            ];
             // The gyroscope and accelerometer rows as one block, then the heading row
             // alone, each with its own innovation statistics.
             let h6 = h.rows(0, 6).into_owned();
             let r6 = r.rows(0, 6).into_owned();
-            match f.update(&h6, &cols, &r6, &var[..6], &x_bar) {
+            match f.update(&h6, cols, &r6, &var[..6], &x_bar) {
                 Some(nis) => {
                     nis_sum[0] += nis;
                     nis_rows[0] += 6;
@@ -987,7 +974,7 @@ fn track_on(
             }
             let h1 = h.rows(6, 1).into_owned();
             let r1 = r.rows(6, 1).into_owned();
-            match f.update(&h1, &cols, &r1, &var[6..], &x_bar) {
+            match f.update(&h1, cols, &r1, &var[6..], &x_bar) {
                 Some(nis) => {
                     nis_sum[2] += nis;
                     nis_rows[2] += 1;
@@ -1004,34 +991,14 @@ fn track_on(
             }
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
-            // The points held: all, or the lowest one (the pivot while the foot rolls).
-            let chosen: Vec<usize> = match settings.contact_points {
-                ContactPoints::Lowest => {
-                    let low = (0..base.points[foot].len())
-                        .min_by(|&a, &b| {
-                            base.points[foot][a]
-                                .0
-                                .z
-                                .total_cmp(&base.points[foot][b].0.z)
-                        })
-                        .unwrap_or(0);
-                    vec![low]
-                }
-                _ => (0..ev.points[foot].len()).collect(),
-            };
-            let rows = 4 * chosen.len();
+            let rows = 4 * ev.points[foot].len();
             let mut h = DMatrix::zeros(rows, 3 * n);
             let mut r = DVector::zeros(rows);
             let mut var = Vec::with_capacity(rows);
-            let mut cols = Vec::with_capacity(2 * chain.len());
-            for &i in chain {
-                cols.extend([i, n + i]);
-            }
-            cols.sort_unstable();
-            for (row, &pi) in chosen.iter().enumerate() {
-                let lp = &ev.points[foot][pi];
+            let cols = &foot_cols[foot];
+            for (row, lp) in ev.points[foot].iter().enumerate() {
                 let jp = model.point_jacobian(&poses, b, lp);
-                let (p, v) = base.points[foot][pi];
+                let (p, v) = base.points[foot][row];
                 for &i in chain {
                     let c = idx[i];
                     for a in 0..3 {
@@ -1046,7 +1013,7 @@ fn track_on(
                 r[4 * row + 3] = settings.ground_height_m - p.z;
                 var.push(settings.contact_height_sd.powi(2));
             }
-            match f.update(&h, &cols, &r, &var, &x_bar) {
+            match f.update(&h, cols, &r, &var, &x_bar) {
                 Some(nis) => {
                     nis_sum[3] += nis;
                     nis_rows[3] += rows;
@@ -1054,23 +1021,9 @@ fn track_on(
                 None => health.diverged_samples.push(k),
             }
         }
-        // Soft joints: each extra DoF is measured as 0 (the thesis' joint constraints as
-        // virtual measurements, eq. 2.2 with its noise); unconstrained: no such rows.
-        if let (false, JointModel::Soft { sd_rad }) = (laxity.is_empty(), settings.joints) {
-            let rows: Vec<usize> = laxity
-                .iter()
-                .filter_map(|c| idx.iter().position(|k| k == c))
-                .collect();
-            let mut h = DMatrix::zeros(rows.len(), 3 * n);
-            let mut r = DVector::zeros(rows.len());
-            for (a, &i) in rows.iter().enumerate() {
-                h[(a, i)] = 1.0;
-                r[a] = -x_bar[i];
-            }
-            let var = vec![sd_rad.powi(2); rows.len()];
-            let mut cols = rows.clone();
-            cols.sort_unstable();
-            if f.update(&h, &cols, &r, &var, &x_bar).is_none() {
+        if let Some((h, cols, var)) = &soft {
+            let r = DVector::from_iterator(cols.len(), cols.iter().map(|&i| -x_bar[i]));
+            if f.update(h, cols, &r, var, &x_bar).is_none() {
                 health.diverged_samples.push(k);
             }
         }
