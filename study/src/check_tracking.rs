@@ -17,9 +17,6 @@ use crate::metrics::COMPONENTS;
 use crate::settings::PipelineSettings;
 use crate::Result;
 
-/// Minimum vertical force of the reference foot for a frame to count, / BW.
-pub const STANCE_MIN_FZ_BW: f64 = 0.05;
-
 /// One joint coordinate's errors, degrees.
 #[derive(Debug, Clone, Serialize)]
 pub struct DofError {
@@ -132,7 +129,7 @@ pub fn check_tracking(
     let t0 = Instant::now();
     let d = ctx.solve(&tracked.q_filtered, settings)?;
     let dyn_s = t0.elapsed().as_secs_f64();
-    let against_markers = validate::compare_predictions(&base, &d, STANCE_MIN_FZ_BW);
+    let against_markers = validate::compare_predictions(&base, &d, validate::STANCE_MIN_FZ_BW);
     let plates = |r: &i2s_biomech::dynamics::DynamicsResult| {
         validate::compare(r, [&ctx.measured[0], &ctx.measured[1]])
             .mean

@@ -10,8 +10,8 @@
 //!
 //! Metrics of a sample (names as for validation, `_right`/`_left` per foot, no suffix
 //! the mean of the feet): `r_<c>`, `eR_<c>` for `fx fy fz mx my mz` over the baseline's
-//! stance frames (its foot above 5 % BW); `cop_dev_ap_mm`, `cop_dev_ml_mm` (mean absolute
-//! CoP deviation; `cop_shift_*_mm` the signed mean); `rmse_deg_<coordinate>` for the
+//! stance frames (its foot above 5 % BW); `cop_dev_ap_mm`, `cop_dev_ml_mm` (signed mean
+//! CoP deviation of both feet; `cop_dev_abs_*` the mean absolute); `rmse_deg_<coordinate>` for the
 //! joint angles against the baseline track; `r_act_<muscle>` for each muscle's
 //! activation after the 5 Hz filter, right and left averaged, and `r_activation_total`
 //! for the strength-weighted total activation (weights F0_i / ΣF0); the health
@@ -23,6 +23,7 @@ use std::collections::BTreeMap;
 use i2s_biomech::dynamics::validate;
 use i2s_biomech::dynamics::DynamicsResult;
 use i2s_biomech::imu::{Configuration, I2sError};
+use i2s_biomech::numeric::wrap_angle;
 use i2s_biomech::tracking::pipeline::Tracked;
 
 use crate::context::TrialContext;
@@ -31,8 +32,7 @@ use crate::metrics::{self, FOOT_SUFFIXES};
 use crate::settings::PipelineSettings;
 use crate::{Error, Result};
 
-/// Minimum vertical force of the baseline foot for a frame to count, / BW.
-pub const STANCE_MIN_FZ_BW: f64 = 0.05;
+use i2s_biomech::dynamics::validate::STANCE_MIN_FZ_BW;
 
 /// The lower-body sensors a Monte Carlo sample perturbs, in this order.
 pub const LOWER_BODY_MOUNTS: [&str; 7] = [
@@ -95,7 +95,7 @@ pub fn sample_job(
     let d = ctx.solve(&t.q_filtered, settings)?;
     grf_metrics(&mut m, base, &d);
     angle_metrics(&mut m, ctx, &base_track.q_filtered, &t.q_filtered);
-    activation_metrics(&mut m, ctx, base, &d)?;
+    activation_metrics(&mut m, ctx, base, &d, settings.filter_cutoff_hz)?;
     metrics::solver_metrics(&mut m, &d);
     Ok(JobOutput {
         metrics: m,
@@ -170,31 +170,10 @@ fn grf_metrics(m: &mut BTreeMap<String, f64>, base: &DynamicsResult, d: &Dynamic
         }
         m.insert("frames".into(), s.n as f64);
     }
-    let (mut abs_ap, mut abs_ml, mut ap, mut ml, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
-    for (fb, fo) in base.frames.iter().zip(&d.frames) {
-        for f in 0..2 {
-            let (b, o) = (&fb.feet[f], &fo.feet[f]);
-            if b.force[2] < STANCE_MIN_FZ_BW || !b.cop.iter().chain(&o.cop).all(|v| v.is_finite()) {
-                continue;
-            }
-            let (dx, dy) = (
-                (o.cop[0] - b.cop[0]) * 1000.0,
-                (o.cop[1] - b.cop[1]) * 1000.0,
-            );
-            abs_ap += dx.abs();
-            abs_ml += dy.abs();
-            ap += dx;
-            ml += dy;
-            n += 1;
-        }
-    }
-    if n > 0 {
-        let k = n as f64;
-        m.insert(metrics::COP_DEV_AP_MM.into(), abs_ap / k);
-        m.insert(metrics::COP_DEV_ML_MM.into(), abs_ml / k);
-        m.insert("cop_shift_ap_mm".into(), ap / k);
-        m.insert("cop_shift_ml_mm".into(), ml / k);
-    }
+    metrics::insert_cop(
+        m,
+        validate::cop_deviation(base, d, &[0, 1], STANCE_MIN_FZ_BW),
+    );
 }
 
 /// Joint-angle RMSE per hip, knee, ankle and subtalar coordinate against the baseline.
@@ -224,13 +203,10 @@ fn angle_metrics(
             continue;
         }
         // Angles compared modulo a turn (a heading may start a turn apart).
-        let wrap = |d: f64| {
-            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
-        };
         let ss: f64 = base
             .iter()
             .zip(q)
-            .map(|(a, b)| wrap(a[k] - b[k]).powi(2))
+            .map(|(a, b)| wrap_angle(a[k] - b[k]).powi(2))
             .sum();
         m.insert(
             format!("rmse_deg_{}", c.name),
@@ -240,12 +216,13 @@ fn angle_metrics(
 }
 
 /// Muscle activation r per muscle (right and left averaged) and the strength-weighted
-/// total, after the 5 Hz filter, over the frames both recruitments solved.
+/// total, after the kinematics' low-pass (`filter_cutoff_hz`, 5 Hz as the thesis), over the frames both recruitments solved.
 fn activation_metrics(
     m: &mut BTreeMap<String, f64>,
     ctx: &TrialContext,
     base: &DynamicsResult,
     d: &DynamicsResult,
+    cutoff_hz: f64,
 ) -> Result<()> {
     let frames: Vec<usize> = (0..base.frames.len().min(d.frames.len()))
         .filter(|&i| base.frames[i].solver.status.ok() && d.frames[i].solver.status.ok())
@@ -260,7 +237,7 @@ fn activation_metrics(
             .iter()
             .map(|&f| r.frames[f].activation.get(i).copied().unwrap_or(0.0))
             .collect();
-        i2s_biomech::numeric::filter::lowpass(&x, 5.0, rate)
+        i2s_biomech::numeric::filter::lowpass(&x, cutoff_hz, rate)
             .map_err(|e| Error::input(e.to_string()))
     };
     let f0 = ctx.muscles.f0();

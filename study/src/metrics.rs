@@ -25,9 +25,22 @@ pub const FRAMES_TOTAL: &str = "frames_total";
 pub const FRAMES_WITH_RESIDUALS: &str = "frames_with_residuals";
 /// Frames whose recruitment failed.
 pub const FRAMES_FAILED: &str = "frames_failed";
-/// Foot posture: mean CoP deviation, antero-posterior and medio-lateral, mm.
+/// Mean signed CoP deviation from the reference prediction, antero-posterior and
+/// medio-lateral, mm (foot posture, I2S).
 pub const COP_DEV_AP_MM: &str = "cop_dev_ap_mm";
 pub const COP_DEV_ML_MM: &str = "cop_dev_ml_mm";
+/// Mean absolute CoP deviation, mm.
+pub const COP_DEV_ABS_AP_MM: &str = "cop_dev_abs_ap_mm";
+pub const COP_DEV_ABS_ML_MM: &str = "cop_dev_abs_ml_mm";
+
+/// The CoP deviation metrics (NaN without a frame to compare).
+pub fn insert_cop(m: &mut BTreeMap<String, f64>, d: Option<validate::CopDeviation>) {
+    let v = |f: fn(&validate::CopDeviation) -> f64| d.as_ref().map_or(f64::NAN, f);
+    m.insert(COP_DEV_AP_MM.into(), v(|d| d.shift_ap_mm));
+    m.insert(COP_DEV_ML_MM.into(), v(|d| d.shift_ml_mm));
+    m.insert(COP_DEV_ABS_AP_MM.into(), v(|d| d.abs_ap_mm));
+    m.insert(COP_DEV_ABS_ML_MM.into(), v(|d| d.abs_ml_mm));
+}
 
 /// `<prefix>_<component c><suffix>`, e.g. `r_fz_right`.
 pub fn name(prefix: &str, c: usize, suffix: &str) -> String {

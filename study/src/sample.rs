@@ -300,13 +300,7 @@ pub(crate) fn validate_grid(g: &Grid, file: &str) -> Result<()> {
     Ok(())
 }
 
-/// SplitMix64 finaliser: a well-mixed 64-bit hash of a 64-bit value.
-pub fn splitmix64(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
-}
+pub use i2s_biomech::numeric::splitmix64;
 
 /// The seed of job `index` of a study with seed `study_seed`.
 pub fn job_seed(study_seed: u64, index: u64) -> u64 {

@@ -242,6 +242,10 @@ impl ValidationTable {
     }
 }
 
+/// Frames where a reference foot carries less than this, / BW, are not compared
+/// between two predictions (its stance frames are).
+pub const STANCE_MIN_FZ_BW: f64 = 0.05;
+
 /// r and e_R of one prediction against another, per component.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct AgreementStats {
@@ -302,4 +306,61 @@ pub fn compare_predictions(
         (None, None) => None,
     };
     PredictionAgreement { per_foot, mean }
+}
+
+/// CoP of a prediction against a reference prediction, mm, over the frames and `feet`
+/// where the reference foot carries at least `min_fz_bw` and both CoPs exist: the mean
+/// absolute deviation and the signed mean shift, antero-posterior and medio-lateral.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CopDeviation {
+    pub abs_ap_mm: f64,
+    pub abs_ml_mm: f64,
+    pub shift_ap_mm: f64,
+    pub shift_ml_mm: f64,
+    pub n: usize,
+}
+
+/// See [`CopDeviation`]; `None` without a frame to compare.
+pub fn cop_deviation(
+    base: &DynamicsResult,
+    other: &DynamicsResult,
+    feet: &[usize],
+    min_fz_bw: f64,
+) -> Option<CopDeviation> {
+    let mut d = CopDeviation {
+        abs_ap_mm: 0.0,
+        abs_ml_mm: 0.0,
+        shift_ap_mm: 0.0,
+        shift_ml_mm: 0.0,
+        n: 0,
+    };
+    for (fb, fo) in base.frames.iter().zip(&other.frames) {
+        if !fb.solver.status.ok() || !fo.solver.status.ok() {
+            continue;
+        }
+        for &f in feet {
+            let (b, o) = (&fb.feet[f], &fo.feet[f]);
+            if b.force[2] < min_fz_bw || !b.cop.iter().chain(&o.cop).all(|v| v.is_finite()) {
+                continue;
+            }
+            let (x, y) = (
+                (o.cop[0] - b.cop[0]) * 1000.0,
+                (o.cop[1] - b.cop[1]) * 1000.0,
+            );
+            d.abs_ap_mm += x.abs();
+            d.abs_ml_mm += y.abs();
+            d.shift_ap_mm += x;
+            d.shift_ml_mm += y;
+            d.n += 1;
+        }
+    }
+    if d.n == 0 {
+        return None;
+    }
+    let k = d.n as f64;
+    d.abs_ap_mm /= k;
+    d.abs_ml_mm /= k;
+    d.shift_ap_mm /= k;
+    d.shift_ml_mm /= k;
+    Some(d)
 }

@@ -527,10 +527,8 @@ pub fn simulate(
 
 /// The noise stream of sensor `i` of a job with seed `seed`.
 pub fn sensor_seed(seed: u64, i: usize) -> u64 {
-    let mut x = seed ^ (i as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
+    use crate::numeric::{mix64, GOLDEN_GAMMA};
+    mix64(seed ^ (i as u64 + 1).wrapping_mul(GOLDEN_GAMMA))
 }
 
 fn normal(rng: &mut ChaCha8Rng) -> f64 {

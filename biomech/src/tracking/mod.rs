@@ -89,6 +89,7 @@ use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 use crate::imu::{gravity, magnetic_field, ImuSignals, Placement, GRAVITY};
 use crate::model::motion::BodyMotion;
 use crate::model::{JointKind, Model, Poses};
+use crate::numeric::wrap_angle as wrap;
 use crate::{Error, Result};
 
 /// Tracker settings (module doc).
@@ -425,11 +426,6 @@ impl<'a> Evaluator<'a> {
         }
         out
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI
 }
 
 /// The filter's state.

@@ -8,13 +8,13 @@ use std::time::Instant;
 
 use crate::assemble::TrialData;
 use crate::imu::{self, Configuration, I2sError, ImuSignals, Placement, SensorNoise};
-use crate::model::trunk::{TrunkModel, TrunkPitch, TrunkSource};
+use crate::model::trunk::TrunkSource;
 use crate::numeric::spline::TrajectorySpline;
 use crate::tracking::{self, TrackHealth, TrackerSettings};
 use crate::{Error, Result};
 
 /// The IMU side of a job: placement configuration, sample rate, sensor errors, tracker.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct ImuSetup {
     pub config: Configuration,
     /// Sample rate, Hz; `None` = the trial's marker rate.
@@ -23,15 +23,9 @@ pub struct ImuSetup {
     pub tracker: TrackerSettings,
     /// Put a sensor on the HAT when the trial measures the trunk (else the trunk model).
     pub trunk_sensor: bool,
-    /// How the trunk follows when no sensor is on it (the IK's trunk settings).
-    pub trunk: TrunkModel,
-    pub trunk_smoothing_s: f64,
-    pub trunk_pitch: TrunkPitch,
-    pub trunk_counter_rotation: [f64; 3],
-    pub trunk_balance_band: f64,
-    pub trunk_balance_sagittal: bool,
-    /// The downstream low-pass, Hz.
-    pub filter_cutoff_hz: f64,
+    /// The reference's IK settings: how the trunk follows when no sensor is on it, and the
+    /// downstream low-pass (`filter_cutoff_hz`), as for the marker-based kinematics.
+    pub ik: crate::ik::IkSettings,
     /// Put the tracker's ground where the reference's feet stand
     /// ([`reference_ground_height`]) instead of `tracker.ground_height_m`: the floor
     /// calibration of a real IMU setup, here taken from the reference so that the
@@ -59,13 +53,7 @@ impl ImuSetup {
             noise: SensorNoise::xsens_mti1(),
             tracker: TrackerSettings::default(),
             trunk_sensor: true,
-            trunk: ik.trunk,
-            trunk_smoothing_s: ik.trunk_smoothing_s,
-            trunk_pitch: ik.trunk_pitch,
-            trunk_counter_rotation: ik.trunk_counter_rotation,
-            trunk_balance_band: ik.trunk_balance_band,
-            trunk_balance_sagittal: ik.trunk_balance_sagittal,
-            filter_cutoff_hz: ik.filter_cutoff_hz,
+            ik: ik.clone(),
             source_cutoff_hz: SOURCE_CUTOFF_HZ,
             ground_from_reference: true,
         }
@@ -155,34 +143,27 @@ pub fn simulate_and_track(
         track_to_frames(data, &nominal, &signals, trunk_sensor, setup)?;
     let n_frames = data.reference.ik.q_filtered.len();
     debug_assert_eq!(q.len(), n_frames);
-    let (mut q, trunk) = (
-        q,
-        if trunk_sensor {
-            TrunkSource::Measured
-        } else {
-            TrunkSource::Upright
-        },
-    );
-    let mut trunk = trunk;
-    if !trunk_sensor && !health.diverged {
-        let resolved = setup
-            .trunk
+    let mut q = q;
+    let ik = &setup.ik;
+    let trunk = if trunk_sensor {
+        TrunkSource::Measured
+    } else {
+        ik.trunk
             .resolve(false)
-            .map_err(|e| Error::Input(e.to_string()))?;
-        if matches!(resolved, TrunkSource::Upright | TrunkSource::Balanced) {
-            crate::model::trunk::apply_upright(
-                model,
-                &mut q,
-                rate,
-                setup.trunk_smoothing_s,
-                setup.trunk_pitch,
-                setup.trunk_counter_rotation,
-            )
-            .map_err(|e| Error::Input(format!("tracked trunk: {e}")))?;
-        }
-        trunk = resolved;
+            .map_err(|e| Error::Input(e.to_string()))?
+    };
+    if !health.diverged && matches!(trunk, TrunkSource::Upright | TrunkSource::Balanced) {
+        crate::model::trunk::apply_upright(
+            model,
+            &mut q,
+            rate,
+            ik.trunk_smoothing_s,
+            ik.trunk_pitch,
+            ik.trunk_counter_rotation,
+        )
+        .map_err(|e| Error::Input(format!("tracked trunk: {e}")))?;
     }
-    let mut q_filtered = crate::ik::filter_coords(&q, setup.filter_cutoff_hz, rate)
+    let mut q_filtered = crate::ik::filter_coords(&q, ik.filter_cutoff_hz, rate)
         .map_err(|e| Error::Input(e.to_string()))?;
     if trunk == TrunkSource::Balanced && !health.diverged {
         crate::dynamics::balance::balance_trunk(
@@ -190,8 +171,8 @@ pub fn simulate_and_track(
             &mut q_filtered,
             Some(&mut q),
             rate,
-            setup.trunk_balance_band,
-            setup.trunk_balance_sagittal,
+            ik.trunk_balance_band,
+            ik.trunk_balance_sagittal,
         )
         .map_err(|e| Error::Input(format!("tracked trunk: balanced: {e}")))?;
     }
@@ -219,17 +200,20 @@ pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
         return Ok(None);
     }
     let spline = TrajectorySpline::new(q, rate);
-    let mut h = Vec::new();
-    for s in 0..2 {
+    let mut feet = Vec::with_capacity(2);
+    for (s, body) in ["calcn_r", "calcn_l"].into_iter().enumerate() {
         let pts = tracking::foot_points(model, s)?;
-        let c = (pts[0] + pts[1] + pts[2]) / 3.0;
         let b = model
-            .body_id(["calcn_r", "calcn_l"][s])
+            .body_id(body)
             .map_err(|e| Error::Input(e.to_string()))?;
-        for f in 0..q.len() {
-            let st = spline.state(f);
-            let poses = model.forward(&st.q);
-            let m = model.motion(&poses, &st.q, &st.qd, &st.qdd, None);
+        feet.push((b, (pts[0] + pts[1] + pts[2]) / 3.0));
+    }
+    let mut h = Vec::new();
+    for f in 0..q.len() {
+        let st = spline.state(f);
+        let poses = model.forward(&st.q);
+        let m = model.motion(&poses, &st.q, &st.qd, &st.qdd, None);
+        for &(b, c) in &feet {
             let p = model.point_world(&poses, b, &c);
             if m[b].point_velocity(&p).norm() < 0.1 {
                 h.push(p.z);
@@ -249,7 +233,8 @@ pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
 pub fn sensor_source(data: &TrialData, setup: &ImuSetup) -> Result<Vec<Vec<f64>>> {
     let rate = data.trial.marker_rate_hz;
     let ik = &data.reference.ik;
-    if !(setup.source_cutoff_hz > setup.filter_cutoff_hz && setup.source_cutoff_hz < 0.5 * rate) {
+    if !(setup.source_cutoff_hz > setup.ik.filter_cutoff_hz && setup.source_cutoff_hz < 0.5 * rate)
+    {
         return Ok(ik.q_filtered.clone());
     }
     crate::ik::filter_coords(&ik.q, setup.source_cutoff_hz, rate)

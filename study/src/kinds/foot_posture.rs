@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use i2s_biomech::numeric::stats;
+use i2s_biomech::dynamics::validate;
 
 use super::Kind;
 use crate::context::{ContextCache, TrialContext};
@@ -162,55 +162,22 @@ pub fn foot_posture_job(
         row[is] -= sev.to_radians();
     }
     let d = ctx.solve(&q, settings)?;
-    let bw_frac = 0.05;
-    let mut p: [Vec<f64>; 6] = Default::default();
-    let mut r: [Vec<f64>; 6] = Default::default();
-    let (mut dap, mut dml, mut ncop) = (0.0, 0.0, 0usize);
-    for (fb, fp) in base.frames.iter().zip(&d.frames) {
-        let (b, x) = (&fb.feet[foot], &fp.feet[foot]);
-        if b.force[2] < bw_frac || !fb.solver.status.ok() || !fp.solver.status.ok() {
-            continue;
-        }
-        for c in 0..3 {
-            r[c].push(b.force[c]);
-            p[c].push(x.force[c]);
-            r[3 + c].push(b.moment[c]);
-            p[3 + c].push(x.moment[c]);
-        }
-        if b.cop.iter().chain(&x.cop).all(|v| v.is_finite()) {
-            dap += (x.cop[0] - b.cop[0]) * 1000.0;
-            dml += (x.cop[1] - b.cop[1]) * 1000.0;
-            ncop += 1;
-        }
-    }
-    if p[0].len() < 10 {
-        return Err(Error::input(format!(
-            "{}: the perturbed foot carries ≥ 5 % BW in fewer than 10 frames",
-            ctx.trial.source
-        )));
-    }
+    let min_fz = validate::STANCE_MIN_FZ_BW;
+    let agreement = validate::compare_predictions(&base, &d, min_fz).per_foot[foot]
+        .clone()
+        .ok_or_else(|| {
+            Error::input(format!(
+                "{}: the perturbed foot carries ≥ 5 % BW in fewer than 10 frames",
+                ctx.trial.source
+            ))
+        })?;
     let mut m = BTreeMap::new();
     for c in 0..6 {
-        m.insert(metrics::name("r", c, ""), stats::pearson(&p[c], &r[c]));
-        m.insert(metrics::name("eR", c, ""), stats::e_r(&p[c], &r[c]));
+        m.insert(metrics::name("r", c, ""), agreement.r[c]);
+        m.insert(metrics::name("eR", c, ""), agreement.e_r[c]);
     }
-    m.insert("frames".into(), p[0].len() as f64);
-    m.insert(
-        metrics::COP_DEV_AP_MM.into(),
-        if ncop > 0 {
-            dap / ncop as f64
-        } else {
-            f64::NAN
-        },
-    );
-    m.insert(
-        metrics::COP_DEV_ML_MM.into(),
-        if ncop > 0 {
-            dml / ncop as f64
-        } else {
-            f64::NAN
-        },
-    );
+    m.insert("frames".into(), agreement.n as f64);
+    metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
     metrics::solver_metrics(&mut m, &d);
     Ok(JobOutput {
         metrics: m,
