@@ -59,6 +59,15 @@ pub fn insert_stats(m: &mut BTreeMap<String, f64>, s: &ComponentStats, suffix: &
 }
 
 /// The solver's bookkeeping of a run.
+/// Residual force (fraction of body weight) above which a frame counts as carried by the
+/// residual actuators ([`FRAMES_RESIDUAL_FORCE`]).
+pub const RESIDUAL_FORCE_BW: f64 = 0.05;
+
+/// Frames whose pelvis residual force exceeds [`RESIDUAL_FORCE_BW`]: the residual
+/// actuators carry part of the body, not only a moment ([`FRAMES_WITH_RESIDUALS`] counts
+/// every frame that needed them).
+pub const FRAMES_RESIDUAL_FORCE: &str = "frames_residual_force";
+
 pub fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {
     m.insert(FRAMES_TOTAL.into(), d.frames.len() as f64);
     m.insert(FRAMES_WITH_RESIDUALS.into(), d.frames_with_residuals as f64);
@@ -78,6 +87,14 @@ pub fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {
         .map(|f| nalgebra::Vector3::from(f.residual_force_n).norm())
         .fold(0.0, f64::max);
     m.insert("residual_force_max_bw".into(), resid / d.body_weight_n);
+    let carried = d
+        .frames
+        .iter()
+        .filter(|f| {
+            nalgebra::Vector3::from(f.residual_force_n).norm() > RESIDUAL_FORCE_BW * d.body_weight_n
+        })
+        .count();
+    m.insert(FRAMES_RESIDUAL_FORCE.into(), carried as f64);
 }
 
 /// A number as the artifact writes it (empty when not finite).

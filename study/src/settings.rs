@@ -115,15 +115,20 @@ pub struct PipelineSettings {
     pub contact_points_per_foot: usize,
     /// Strength of one contact point as a fraction of body weight.
     pub contact_strength_bw: f64,
-    /// Lower and upper end of the contact height window, m (thesis eq. 3.1–3.4).
+    /// Lower and upper end of the contact height window, m (thesis eq. 3.1–3.4; default
+    /// `[−0.10, 0.05]`, the thesis prints `[−0.10, 0.03]`: why in
+    /// `i2s_biomech::dynamics::contact`).
     pub contact_height_window_m: [f64; 2],
-    /// Velocity limit of the contact condition, m/s.
+    /// Velocity limit of the contact condition, m/s (default 0.65; thesis 0.5, AnyBody 0.8).
     pub contact_velocity_limit: f64,
     /// `[z_ratio, v_ratio]` of eq. 3.1–3.4: full strength below `z_ratio · z_hi` and
-    /// `v_ratio · v_limit`, cosine transitions above. Default 0.5 and 0.5 (the thesis does
-    /// not print them); the thesis' tool (AnyBody's GRF prediction, AMMR 2017
-    /// `Tools/GRFPrediction`) uses 0.8 and 0.15.
+    /// `v_ratio · v_limit`, cosine transitions above. Default AnyBody's `[0.8, 0.15]`
+    /// (`Tools/GRFPrediction`; the thesis does not print them).
     pub contact_transition_ratios: [f64; 2],
+    /// Cap each contact point's force at its strength (`f ≤ N`; default). `false` is
+    /// AnyBody's `UpperBoundOnOff = Off`, which its GRF prediction runs with: the strength
+    /// weights the point's cost `(f/N)^p` but does not cap its force.
+    pub contact_upper_bound: bool,
     /// Foot whose kinematics a `foot_posture` study perturbs.
     pub foot_posture_side: FootSide,
     /// Ground-plane correction before IK (thesis §3.2.4): level the marker volume by the
@@ -221,12 +226,10 @@ impl Default for PipelineSettings {
             recruitment_exponent: 3,
             contact_points_per_foot: 25,
             contact_strength_bw: 0.3,
-            contact_height_window_m: [-0.10, 0.03],
-            contact_velocity_limit: 0.5,
-            contact_transition_ratios: [
-                i2s_biomech::dynamics::contact::TRANSITION_RATIO,
-                i2s_biomech::dynamics::contact::TRANSITION_RATIO,
-            ],
+            contact_height_window_m: i2s_biomech::dynamics::contact::HEIGHT_WINDOW_M,
+            contact_velocity_limit: i2s_biomech::dynamics::contact::VELOCITY_LIMIT,
+            contact_transition_ratios: i2s_biomech::dynamics::contact::TRANSITION_RATIOS,
+            contact_upper_bound: true,
             foot_posture_side: FootSide::Right,
             ground_correction: false,
             foot_marker_plane_correction: false,
@@ -473,6 +476,7 @@ impl PipelineSettings {
             friction_mu: self.friction_mu,
             exponent: self.recruitment_exponent,
             solver: self.recruitment_solver,
+            contact_upper_bound: self.contact_upper_bound,
         }
     }
 

@@ -20,25 +20,60 @@
 //! # Strength (eq. 3.1–3.4)
 //! With `z` the point height above the ground plane (`z = 0`, lab z up) and `‖v‖` its
 //! speed, the strength is `N = s_bw · BW · w_z(z) · w_v(‖v‖)` where `s_bw` is
-//! `contact_strength_bw`. The height window `[z_lo, z_hi]` (default `[−0.10, 0.03]` m,
-//! AnyBody `LimitDistLow/High`) and the velocity limit `v_lim` (0.5 m/s) get cosine
-//! transition zones of relative width `1 − ratio` (eq. 3.1's `z_ratio`, `v_ratio`:
-//! setting `contact_transition_ratios`, default [`TRANSITION_RATIO`] = 0.5 for both;
-//! AnyBody's implementation, the thesis' tool, uses 0.8 and 0.15): full strength for
-//! `z_lo + (1−ratio)·z_hi ≤ z ≤ ratio·z_hi` and `‖v‖ ≤ ratio·v_lim`, zero outside the window
-//! or above `v_lim`, and in the transitions `w(u) = ½(1 + cos πu)` with `u ∈ [0, 1]` the
-//! relative position inside the zone (eq. 3.3–3.4, written with the cosine argument the
-//! way Skals 2016 intends it: `w(0) = 1`, `w(1) = 0`). The lower transition has the same
-//! width `(1−ratio)·z_hi` as the upper one. Zero strength ⇒ the point gets no variables.
+//! `contact_strength_bw` (0.3). The height window `[z_lo, z_hi]` (AnyBody
+//! `LimitDistLow/High`) and the velocity limit `v_lim` get cosine transition zones of
+//! relative width `1 − ratio` (eq. 3.1's `z_ratio`, `v_ratio`: setting
+//! `contact_transition_ratios`): full strength for `z_lo + (1−ratio)·z_hi ≤ z ≤
+//! ratio·z_hi` and `‖v‖ ≤ ratio·v_lim`, zero outside the window or above `v_lim`, and in
+//! the transitions `w(u) = ½(1 + cos πu)` with `u ∈ [0, 1]` the relative position inside
+//! the zone (eq. 3.3–3.4, written with the cosine argument the way Skals 2016 intends it:
+//! `w(0) = 1`, `w(1) = 0`). The lower transition has the same width `(1−ratio)·z_hi` as
+//! the upper one. Zero strength ⇒ the point gets no variables.
+//!
+//! # Defaults, and why (issue 13: tolerate foot posture as the thesis' model did)
+//! `[z_lo, z_hi] = [−0.10, 0.05]` m, `v_lim = 0.65` m/s, ratios `[0.8, 0.15]` (full
+//! strength to 4 cm and to 0.0975 m/s). The thesis prints `[−0.10, 0.03]` and 0.5 m/s
+//! for its AnyBody model; the ratios are AnyBody's own (`Tools/GRFPrediction`, whose
+//! class defaults are `LimitDistHigh` 0.04 m and `LimitVelHigh` 0.8 m/s). Measured with
+//! the foot-posture grid (ankle plantarflexion × subtalar eversion offsets of ±15°) and the
+//! validation against the plates on the bundled walk and the thesis' three walks:
+//! - A 15° dorsiflexion of MyoLeg's rigid foot (the MTP joint is fixed) about the ankle
+//!   lifts the forefoot row 3.6 cm and the toe row 5 cm. During push-off (the real foot
+//!   rolls over its forefoot, which sits at −1…0 cm) the whole disturbed sole then lies
+//!   2.5–4 cm above the floor: with `z_hi = 0.03` no point is active, residual actuators
+//!   carry up to 1.2 BW and `r_fz` falls to .51. With `z_hi = 0.05` every frame keeps
+//!   active points; above 0.05 nothing changes any more (0.06, 0.08 measured).
+//! - The window's top barely moves the validation (r within .014, e_R within .009 on
+//!   the bundled walk, within .002 on the thesis' walks, 0.03 → 0.08): at heel strike and
+//!   toe-off the velocity condition decides, not the height.
+//! - A displaced sole also moves faster than the real one (it is off the real pivot), so
+//!   during pre-swing its points fall into the velocity transition. `v_lim = 0.65` with
+//!   AnyBody's ratios keeps them; 0.8 (AnyBody's default) or 0.7 costs the validation
+//!   more than the issue allows (My r −.024, e_R +.045 on the bundled walk at 0.8).
+//! - The cap `f ≤ N` ([`super::RecruitSettings::contact_upper_bound`]; AnyBody runs its
+//!   GRF prediction with `UpperBoundOnOff = Off`) changes little either way and stays
+//!   on by default.
+//! What no window changes: a subtalar offset rolls the sole about the oblique subtalar
+//! axis, which shifts it 1–4 cm medio-laterally against the centre of pressure the
+//! whole-body dynamics demand. Where that point falls outside the disturbed sole, only a
+//! residual *moment* balances the frame (its residual force stays below 5 % BW); such
+//! frames are counted apart (`frames_residual_force`). AnyBody's model hides them in its
+//! always-on weak residuals.
 
 use nalgebra::Vector3;
 
 use super::inverse::BodyMotion;
 use crate::model::{Model, Poses};
 
-/// Default ratio of the full-contact zone to the window (eq. 3.1's `z_ratio = v_ratio`;
-/// setting `contact_transition_ratios`).
-pub const TRANSITION_RATIO: f64 = 0.5;
+/// Default ratios of the full-contact zone to the window, `[z_ratio, v_ratio]` (eq. 3.1;
+/// setting `contact_transition_ratios`): AnyBody's GRF prediction's.
+pub const TRANSITION_RATIOS: [f64; 2] = [0.8, 0.15];
+
+/// Default height window `[z_lo, z_hi]`, m (module docs).
+pub const HEIGHT_WINDOW_M: [f64; 2] = [-0.10, 0.05];
+
+/// Default velocity limit, m/s (module docs).
+pub const VELOCITY_LIMIT: f64 = 0.65;
 
 /// Settings of the contact stage (thesis eq. 3.1–3.4).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,9 +95,9 @@ impl Default for ContactSettings {
         ContactSettings {
             points_per_foot: 25,
             strength_bw: 0.3,
-            height_window_m: [-0.10, 0.03],
-            velocity_limit: 0.5,
-            transition_ratios: [TRANSITION_RATIO, TRANSITION_RATIO],
+            height_window_m: HEIGHT_WINDOW_M,
+            velocity_limit: VELOCITY_LIMIT,
+            transition_ratios: TRANSITION_RATIOS,
         }
     }
 }
@@ -276,7 +311,7 @@ mod tests {
     #[test]
     fn windows_are_continuous_and_bounded() {
         let win = [-0.10, 0.03];
-        let r = TRANSITION_RATIO;
+        let r = 0.5;
         assert_eq!(height_factor(0.0, win, r), 1.0);
         assert_eq!(height_factor(0.031, win, r), 0.0);
         assert_eq!(height_factor(-0.101, win, r), 0.0);

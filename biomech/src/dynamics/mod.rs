@@ -416,6 +416,7 @@ impl<'a> FrameSolver<'a> {
             friction: self.settings.recruit.friction_model,
             mu: self.settings.recruit.friction_mu,
             exponent: self.settings.recruit.exponent,
+            contact_upper_bound: self.settings.recruit.contact_upper_bound,
         };
         let first = self.recruiter.solve(&pr);
         let first_status = SolveStatus::from(first.status);

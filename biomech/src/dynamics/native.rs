@@ -11,7 +11,8 @@
 //! min f(x)   s.t.   A x = b                (the nq equations of motion, rows scaled)
 //!                   G x + s = h,  s ∈ K    (bounds and friction)
 //! ```
-//! `K` is a product of `m_l` non-negative rays (`a ≥ 0`, `1 − a ≥ 0`, `1 − n ≥ 0`, and for
+//! `K` is a product of `m_l` non-negative rays (`a ≥ 0`, `1 − a ≥ 0`, `1 − n ≥ 0` — the
+//! contacts' cap only with `contact_upper_bound`, and for
 //! the pyramid `μn ∓ x ≥ 0`, `μn ∓ y ≥ 0`) and, for the exact friction model, one
 //! second-order cone `(μ n, x, y) ∈ Q³` per contact. No epigraph variables and no power
 //! cones: the objective is kept as the smooth convex function it is (`|x|³` is C², with
@@ -197,7 +198,12 @@ pub struct NativeSolver {
     pyramid: bool,
     mu: f64,
     p: u32,
-    /// LP rows per contact (1 or 5).
+    /// Muscles with an upper bound (the first `nm_ub`; the others, contact actuators
+    /// handed over as muscles without their cap, have only `a ≥ 0`).
+    nm_ub: usize,
+    /// Contacts capped at their strength (`1 − n ≥ 0`).
+    contact_ub: bool,
+    /// LP rows per contact (`contact_ub` + 4 for the pyramid).
     lp_per_contact: usize,
     // Equalities (rows scaled).
     groups: Vec<Group>,
@@ -252,11 +258,36 @@ impl NativeSolver {
 
     /// Solve one frame program (module docs).
     pub fn solve(&mut self, pr: &FrameProblem) -> Result<NativeOutcome, NativeFailure> {
+        self.solve_with(pr, pr.f0.len())
+    }
+
+    /// Solve one frame program whose muscles from `muscles_bounded` on have no upper
+    /// bound (the five-actuator contacts as muscles with `contact_upper_bound` off).
+    pub fn solve_with(
+        &mut self,
+        pr: &FrameProblem,
+        muscles_bounded: usize,
+    ) -> Result<NativeOutcome, NativeFailure> {
         if pr.exponent != 2 && pr.exponent != 3 || pr.friction == FrictionModel::Actuators {
             return Err(NativeFailure::Unsupported);
         }
+        self.nm_ub = muscles_bounded.min(pr.f0.len());
         self.setup(pr)?;
         self.run()
+    }
+
+    /// Indices of muscle `m`'s rays: `a ≥ 0`, and `1 − a ≥ 0` if it has an upper bound.
+    fn muscle_rays(&self, m: usize) -> (usize, Option<usize>) {
+        if m < self.nm_ub {
+            (2 * m, Some(2 * m + 1))
+        } else {
+            (self.nm_ub + m, None)
+        }
+    }
+
+    /// First ray of the contacts.
+    fn contact_rays0(&self) -> usize {
+        self.nm_ub + self.nm
     }
 
     fn setup(&mut self, pr: &FrameProblem) -> Result<(), NativeFailure> {
@@ -273,7 +304,8 @@ impl NativeSolver {
         self.pyramid = pr.friction == FrictionModel::Pyramid;
         self.mu = pr.mu;
         self.p = pr.exponent;
-        self.lp_per_contact = if self.pyramid { 5 } else { 1 };
+        self.contact_ub = pr.contact_upper_bound;
+        self.lp_per_contact = usize::from(self.contact_ub) + if self.pyramid { 4 } else { 0 };
         self.groups.clear();
         self.rows.clear();
         self.vals.clear();
@@ -380,7 +412,7 @@ impl NativeSolver {
             }
         }
         let n = self.n;
-        let ml = 2 * nm + self.lp_per_contact * nc;
+        let ml = self.contact_rays0() + self.lp_per_contact * nc;
         let nsoc = if self.pyramid { 0 } else { nc };
         for (v, k) in [
             (&mut self.x, n),
@@ -459,21 +491,28 @@ impl NativeSolver {
     fn slack(&self, v: &[f64], affine: bool, sl: &mut [f64], sq: &mut [f64]) {
         let c1 = if affine { 1.0 } else { 0.0 };
         for m in 0..self.nm {
-            sl[2 * m] = v[m];
-            sl[2 * m + 1] = c1 - v[m];
+            let (lo, hi) = self.muscle_rays(m);
+            sl[lo] = v[m];
+            if let Some(hi) = hi {
+                sl[hi] = c1 - v[m];
+            }
         }
         let mu = self.mu;
-        let base0 = 2 * self.nm;
+        let base0 = self.contact_rays0();
+        let ub = usize::from(self.contact_ub);
         for c in 0..self.nc {
             let j = self.contact0 + 3 * c;
             let (n, x, y) = (v[j], v[j + 1], v[j + 2]);
-            let b = base0 + self.lp_per_contact * c;
-            sl[b] = c1 - n;
+            let b0 = base0 + self.lp_per_contact * c;
+            if self.contact_ub {
+                sl[b0] = c1 - n;
+            }
+            let f = b0 + ub;
             if self.pyramid {
-                sl[b + 1] = mu * n - x;
-                sl[b + 2] = mu * n + x;
-                sl[b + 3] = mu * n - y;
-                sl[b + 4] = mu * n + y;
+                sl[f] = mu * n - x;
+                sl[f + 1] = mu * n + x;
+                sl[f + 2] = mu * n - y;
+                sl[f + 3] = mu * n + y;
             } else {
                 sq[3 * c] = mu * n;
                 sq[3 * c + 1] = x;
@@ -486,18 +525,21 @@ impl NativeSolver {
     fn gt_mul(&self, vl: &[f64], vq: &[f64], out: &mut [f64]) {
         out.iter_mut().for_each(|o| *o = 0.0);
         for m in 0..self.nm {
-            out[m] = -vl[2 * m] + vl[2 * m + 1];
+            let (lo, hi) = self.muscle_rays(m);
+            out[m] = -vl[lo] + hi.map_or(0.0, |hi| vl[hi]);
         }
         let mu = self.mu;
-        let base0 = 2 * self.nm;
+        let base0 = self.contact_rays0();
+        let ub = usize::from(self.contact_ub);
         for c in 0..self.nc {
             let j = self.contact0 + 3 * c;
-            let b = base0 + self.lp_per_contact * c;
-            out[j] = vl[b];
+            let b0 = base0 + self.lp_per_contact * c;
+            out[j] = if self.contact_ub { vl[b0] } else { 0.0 };
+            let f = b0 + ub;
             if self.pyramid {
-                out[j] -= mu * (vl[b + 1] + vl[b + 2] + vl[b + 3] + vl[b + 4]);
-                out[j + 1] = vl[b + 1] - vl[b + 2];
-                out[j + 2] = vl[b + 3] - vl[b + 4];
+                out[j] -= mu * (vl[f] + vl[f + 1] + vl[f + 2] + vl[f + 3]);
+                out[j + 1] = vl[f] - vl[f + 1];
+                out[j + 2] = vl[f + 2] - vl[f + 3];
             } else {
                 out[j] -= mu * vq[3 * c];
                 out[j + 1] = -vq[3 * c + 1];
@@ -605,7 +647,8 @@ impl NativeSolver {
     /// Form `H_k⁻¹` per group and factor `S = A H_k⁻¹ Aᵀ` (Cholesky in place).
     fn factor(&mut self, hess_identity: bool) -> Result<(), NativeFailure> {
         let mu = self.mu;
-        let base0 = 2 * self.nm;
+        let base0 = self.contact_rays0();
+        let ub = usize::from(self.contact_ub);
         let nq = self.nq;
         self.schur.iter_mut().for_each(|v| *v = 0.0);
         for gi in 0..self.groups.len() {
@@ -615,8 +658,9 @@ impl NativeSolver {
                 let k = g.var;
                 let mut hk = h(k);
                 if k < self.nm {
-                    hk += 1.0 / (self.wl[2 * k] * self.wl[2 * k])
-                        + 1.0 / (self.wl[2 * k + 1] * self.wl[2 * k + 1]);
+                    let (lo, hi) = self.muscle_rays(k);
+                    hk += 1.0 / (self.wl[lo] * self.wl[lo])
+                        + hi.map_or(0.0, |hi| 1.0 / (self.wl[hi] * self.wl[hi]));
                 }
                 self.inv[g.inv0] = 1.0 / hk;
             } else {
@@ -626,12 +670,15 @@ impl NativeSolver {
                 m[0] = h(j);
                 m[4] = h(j + 1);
                 m[8] = h(j + 2);
-                let b = base0 + self.lp_per_contact * c;
+                let b0 = base0 + self.lp_per_contact * c;
                 let d = |i: usize| 1.0 / (self.wl[i] * self.wl[i]);
-                m[0] += d(b);
+                if self.contact_ub {
+                    m[0] += d(b0);
+                }
+                let f = b0 + ub;
                 if self.pyramid {
                     // rows (−μ, ±1, 0) and (−μ, 0, ±1)
-                    let (dx, dxm, dy, dym) = (d(b + 1), d(b + 2), d(b + 3), d(b + 4));
+                    let (dx, dxm, dy, dym) = (d(f), d(f + 1), d(f + 2), d(f + 3));
                     m[0] += mu * mu * (dx + dxm + dy + dym);
                     m[1] += -mu * (dx - dxm);
                     m[2] += -mu * (dy - dym);
@@ -1163,6 +1210,7 @@ mod tests {
             friction,
             mu: 0.8,
             exponent,
+            contact_upper_bound: true,
         }
     }
 
@@ -1179,18 +1227,25 @@ mod tests {
             let a = f / f0;
             v = v.max(-a).max(a - 1.0);
         }
+        let cap = if pr.contact_upper_bound {
+            1.0
+        } else {
+            f64::INFINITY
+        };
         for (f, c) in s.contact_force.iter().zip(pr.contacts) {
             let (x, y, n) = (f.x / c.strength, f.y / c.strength, f.z / c.strength);
             match pr.friction {
-                FrictionModel::Cone => v = v.max(n - 1.0).max(x.hypot(y) - pr.mu * n),
+                FrictionModel::Cone => v = v.max(n - cap).max(x.hypot(y) - pr.mu * n),
                 FrictionModel::Pyramid => {
                     v = v
-                        .max(n - 1.0)
+                        .max(n - cap)
                         .max(x.abs() - pr.mu * n)
                         .max(y.abs() - pr.mu * n)
                 }
                 // five actuators in [0, N]: the normal sums them
-                FrictionModel::Actuators => v = v.max(n - 5.0).max(x.abs() + y.abs() - pr.mu * n),
+                FrictionModel::Actuators => {
+                    v = v.max(n - 5.0 * cap).max(x.abs() + y.abs() - pr.mu * n)
+                }
             }
         }
         v
@@ -1261,6 +1316,48 @@ mod tests {
             "native iterations: mean {mean:.1}, max {:?}",
             iters.iter().max()
         );
+    }
+
+    #[test]
+    fn uncapped_contacts_match_clarabel_and_carry_past_their_strength() {
+        // `contact_upper_bound` off (AnyBody's UpperBoundOnOff = Off): the same optimum
+        // as Clarabel for every friction model (the five actuators through their
+        // muscle form, uncapped), and contact forces beyond the strength where the
+        // right-hand side demands it.
+        let mut beyond = 0;
+        for seed in 0..4u64 {
+            for scale in [1.0, 4.0] {
+                let inst = instance(2000 + seed, 20, 6, scale);
+                for friction in [
+                    FrictionModel::Pyramid,
+                    FrictionModel::Cone,
+                    FrictionModel::Actuators,
+                ] {
+                    for p in [2, 3] {
+                        let mut pr = problem(&inst, friction, p, true);
+                        pr.contact_upper_bound = false;
+                        let what = format!("seed {seed} ×{scale} {friction:?} p={p} uncapped");
+                        compare(&pr, &what);
+                        let s = Recruiter::with_native(true).solve(&pr);
+                        beyond += s
+                            .contact_force
+                            .iter()
+                            .zip(pr.contacts)
+                            .filter(|(f, c)| {
+                                f.z > 1.01
+                                    * c.strength
+                                    * if friction == FrictionModel::Actuators {
+                                        5.0
+                                    } else {
+                                        1.0
+                                    }
+                            })
+                            .count();
+                    }
+                }
+            }
+        }
+        assert!(beyond > 0, "no contact ever exceeded its strength");
     }
 
     #[test]

@@ -48,6 +48,12 @@ pub struct RecruitSettings {
     pub exponent: u32,
     /// Native solver with Clarabel fallback, or Clarabel alone.
     pub solver: RecruitmentSolver,
+    /// Cap every contact force at its point's strength (`f ≤ N`). `false` is AnyBody's
+    /// `InverseDynamics.Criterion.UpperBoundOnOff = Off`, which its GRF prediction runs
+    /// with: the strength weights the point's cost `(f/N)^p` but does not cap its force,
+    /// so a point that is barely inside the contact window can still carry the load, at a
+    /// price (module docs of [`super::contact`]).
+    pub contact_upper_bound: bool,
 }
 
 impl Default for RecruitSettings {
@@ -57,6 +63,7 @@ impl Default for RecruitSettings {
             friction_mu: 0.5,
             exponent: 3,
             solver: RecruitmentSolver::Native,
+            contact_upper_bound: true,
         }
     }
 }
@@ -119,6 +126,8 @@ pub struct FrameProblem<'a> {
     pub mu: f64,
     /// 2 or 3.
     pub exponent: u32,
+    /// Contact forces capped at their strength ([`RecruitSettings::contact_upper_bound`]).
+    pub contact_upper_bound: bool,
 }
 
 /// Solver outcome of one program.

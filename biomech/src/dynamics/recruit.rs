@@ -5,13 +5,14 @@
 //! - `a_m = f_m / F0_m`, `0 ≤ a_m ≤ 1` (muscle tensions, `nm`);
 //! - `u_l = τ_l / N_L` (3 ideal lumbar torque actuators, free sign);
 //! - per active contact point `c` with strength `N_c > 0`: `(n_c, x_c, y_c)` with force
-//!   `f_c = N_c (x_c, y_c, n_c)` in the lab frame (ground plane z = 0), `n_c ≤ 1`, and
+//!   `f_c = N_c (x_c, y_c, n_c)` in the lab frame (ground plane z = 0), `n_c ≤ 1` (the cap
+//!   is left out with `contact_upper_bound` off, AnyBody's `UpperBoundOnOff = Off`), and
 //!   friction either the exact cone `‖(x_c, y_c)‖ ≤ μ n_c` (second-order cone) or the
 //!   thesis' linearisation `|x_c| ≤ μ n_c`, `|y_c| ≤ μ n_c` (4 half-spaces, §3.1.2; it
 //!   slightly over-allows friction, figure 3.2b);
 //! - or, with the five-actuator model (`friction_model = "actuators"`, the thesis'
 //!   §3.1.2 "five muscle-like actuators" as AnyBody implements them): per point
-//!   `a_0 … a_4 ∈ [0, 1]` with force `N_c Σ_k a_k d_k`, `d_0 = ẑ`, `d_{1,2} = ẑ ± μ x̂`,
+//!   `a_0 … a_4 ∈ [0, 1]` (`≥ 0` only without the cap) with force `N_c Σ_k a_k d_k`, `d_0 = ẑ`, `d_{1,2} = ẑ ± μ x̂`,
 //!   `d_{3,4} = ẑ ± μ ŷ` — friction within `|f_x| + |f_y| ≤ μ f_n`, the normal force up
 //!   to `5 N_c`, each actuator in the objective like a muscle (and solved by the native
 //!   solver as extra muscles);
@@ -59,6 +60,7 @@ struct Shape {
     residual: bool,
     friction: FrictionModel,
     exponent: u32,
+    contact_upper_bound: bool,
 }
 
 /// Variable layout of a shape.
@@ -83,6 +85,7 @@ impl Shape {
             residual: pr.residual.is_some(),
             friction: pr.friction,
             exponent: pr.exponent,
+            contact_upper_bound: pr.contact_upper_bound,
         }
     }
 
@@ -199,15 +202,20 @@ fn build(pr: &FrameProblem, shape: &Shape) -> Built {
             for a in 0..5 {
                 cols[v + a].push((row, -1.0)); // a ≥ 0
                 b.push(0.0);
-                cols[v + a].push((row + 1, 1.0)); // a ≤ 1
-                b.push(1.0);
-                row += 2;
+                row += 1;
+                if shape.contact_upper_bound {
+                    cols[v + a].push((row, 1.0)); // a ≤ 1
+                    b.push(1.0);
+                    row += 1;
+                }
             }
             continue;
         }
-        cols[v].push((row, 1.0)); // n ≤ 1
-        b.push(1.0);
-        row += 1;
+        if shape.contact_upper_bound {
+            cols[v].push((row, 1.0)); // n ≤ 1
+            b.push(1.0);
+            row += 1;
+        }
         if shape.friction == FrictionModel::Pyramid {
             // μn − x ≥ 0, μn + x ≥ 0, μn − y ≥ 0, μn + y ≥ 0
             for (k, (dv, sgn)) in [(1, 1.0), (1, -1.0), (2, 1.0), (2, -1.0)]
@@ -399,12 +407,18 @@ impl Recruiter {
         let t = Instant::now();
         if self.native {
             // The five-actuator contact model is muscle-like (0 ≤ a ≤ 1, cost a^p, a
-            // fixed direction): the native solver sees its actuators as extra muscles.
+            // fixed direction): the native solver sees its actuators as extra muscles
+            // (without their upper bound when `contact_upper_bound` is off).
             let actuators = pr.friction == FrictionModel::Actuators;
             let solved = if actuators {
                 self.actuators.fill(pr);
                 let epr = self.actuators.problem(pr);
-                let out = self.native_solver.solve(&epr);
+                let bounded = if pr.contact_upper_bound {
+                    epr.f0.len()
+                } else {
+                    pr.f0.len()
+                };
+                let out = self.native_solver.solve_with(&epr, bounded);
                 if out.is_ok() {
                     self.actuators
                         .store_recruit_layout(pr.f0.len(), self.native_solver.x());

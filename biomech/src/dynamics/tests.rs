@@ -377,10 +377,11 @@ const THESIS_ER: [f64; 6] = [0.07, 0.27, 0.05, 0.22, 0.06, 0.18];
 /// the other foot neither on the floor off the plates — contact model or the file's
 /// gait events — nor merely swinging over them; the sole inside the plate with a 1 cm
 /// margin, [`crate::measured`]), arms moved by their markers, the recorded body mass.
-/// Below the thesis: Fx (r .94–.95, e_R .11), Fz (r .975, e_R .06), Mx (r .58–.61,
-/// e_R .26), My (r .93, e_R .12), Mz (r .80–.82, e_R .46–.49); Fy is met.
-const REACHED_R: [f64; 6] = [0.93, 0.76, 0.965, 0.55, 0.91, 0.77];
-const REACHED_ER: [f64; 6] = [0.125, 0.16, 0.068, 0.275, 0.135, 0.52];
+/// Below the thesis: Fx (r .95–.96, e_R .09–.10), Fz (r .97, e_R .06), Mx (r .57–.59,
+/// e_R .26–.27), My (r .93, e_R .12), Mz (r .81–.83, e_R .42–.48); Fy is met (e_R
+/// .15–.16 with the contact defaults of issue 13, .14–.15 before).
+const REACHED_R: [f64; 6] = [0.93, 0.76, 0.96, 0.55, 0.91, 0.77];
+const REACHED_ER: [f64; 6] = [0.125, 0.175, 0.07, 0.28, 0.135, 0.52];
 
 #[test]
 fn real_trial_grf_validation_all_variants() {
@@ -591,6 +592,7 @@ fn single_point_problem(
         friction,
         mu: 0.5,
         exponent: p,
+        contact_upper_bound: true,
     };
     Recruiter::new().solve(&pr)
 }

@@ -86,6 +86,12 @@ impl Kind for FootPosture {
         foot_posture_job(&ctx, settings, &job.params, super::is_baseline(&job.params))
     }
 
+    fn report(&self, rows: &[ExportRow]) -> String {
+        let mut s = thesis_tables(rows);
+        s.push_str(&report::sample_stats(rows));
+        s
+    }
+
     fn plots(&self, rows: &[ExportRow], dir: &Path) -> Result<Vec<PathBuf>> {
         let mut written = Vec::new();
 
@@ -122,6 +128,195 @@ impl Kind for FootPosture {
         }
         Ok(written)
     }
+}
+
+/// Thesis table 4.2 (mean x̄, median x̃, min x̌, max x̂ and sd s of r and e_R per
+/// component over the grid, thesis Laufer 2017 p. 51).
+const THESIS_4_2: [(&str, [f64; 6]); 8] = [
+    ("r x̄", [0.99, 0.99, 0.99, 0.86, 0.99, 0.98]),
+    ("r x̃", [0.99, 0.99, 0.99, 0.92, 0.99, 0.99]),
+    ("r x̌", [0.98, 0.97, 0.99, 0.18, 0.98, 0.78]),
+    ("r s", [0.0018, 0.0054, 0.0002, 0.166, 0.0032, 0.0334]),
+    ("e_R x̄", [0.0066, 0.0352, 0.0054, 0.1343, 0.0179, 0.0653]),
+    ("e_R x̃", [0.0051, 0.0341, 0.0050, 0.1383, 0.0159, 0.0543]),
+    ("e_R x̂", [0.0432, 0.1036, 0.0215, 0.2435, 0.0794, 0.2456]),
+    ("e_R s", [0.0059, 0.0203, 0.0031, 0.0616, 0.0134, 0.0488]),
+];
+
+/// Thesis table 4.3: r(|θ_APF|, r), r(|θ_APF|, e_R), r(|θ_SEV|, r), r(|θ_SEV|, e_R).
+const THESIS_4_3: [[f64; 6]; 4] = [
+    [-0.42, -0.28, -0.65, -0.12, -0.53, -0.21],
+    [0.69, 0.17, 0.82, 0.13, 0.61, 0.14],
+    [-0.18, -0.59, -0.24, -0.54, -0.20, -0.39],
+    [0.22, 0.77, 0.30, 0.70, 0.36, 0.59],
+];
+
+/// Thesis table 4.4: r(|θ|, CoP mean deviation), rows APF, SEV; columns AP, ML.
+const THESIS_4_4: [[f64; 2]; 2] = [[0.82, 0.27], [0.23, 0.69]];
+
+/// Tables 4.2–4.4 beside the thesis' numbers and the residual-actuator count, one block
+/// per combination of the parameters other than the two offsets (e.g. per trial).
+fn thesis_tables(rows: &[ExportRow]) -> String {
+    use i2s_biomech::numeric::stats::{pearson, summary};
+    use std::fmt::Write;
+    let metric = |r: &ExportRow, k: &str| r.metrics.get(k).copied().flatten();
+    let samples: Vec<&ExportRow> = rows
+        .iter()
+        .filter(|r| {
+            !r.baseline
+                && r.status == crate::job::JobState::Done
+                && r.params.get("apf_deg").is_some()
+        })
+        .collect();
+    let mut s = String::new();
+    let comps = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"];
+    let head = |s: &mut String, title: &str| {
+        let _ = writeln!(
+            s,
+            "{title:<28}{}",
+            comps.iter().map(|c| format!("{c:>9}")).collect::<String>()
+        );
+    };
+    let line = |s: &mut String, label: &str, v: [f64; 6]| {
+        let _ = writeln!(
+            s,
+            "{label:<28}{}",
+            v.iter().map(|x| format!("{x:>9.4}")).collect::<String>()
+        );
+    };
+    for (key, group) in report::group_by_params_except(&samples, &OFFSET_AXES) {
+        let col = |k: &str| -> Vec<f64> { group.iter().filter_map(|r| metric(r, k)).collect() };
+        // r(|θ|, metric) over the jobs that have the metric.
+        let r_with = |p: &str, k: &str| {
+            let (a, b): (Vec<f64>, Vec<f64>) = group
+                .iter()
+                .filter_map(|r| {
+                    let th = r.params.get(p).and_then(Value::as_f64)?.abs();
+                    metric(r, k).filter(|v| v.is_finite()).map(|v| (th, v))
+                })
+                .unzip();
+            pearson(&a, &b)
+        };
+        let title = if key.is_empty() {
+            String::new()
+        } else {
+            format!(" ({key})")
+        };
+        let _ = writeln!(
+            s,
+            "Foot posture{title}: {} grid points, the perturbed foot against the undisturbed prediction",
+            group.len()
+        );
+        let _ = writeln!(s, "table 4.2 (ours, then the thesis'):");
+        head(&mut s, "");
+        let stats = |kind: &str| -> Vec<[f64; 5]> {
+            (0..6)
+                .map(|c| summary(&col(&metrics::name(kind, c, ""))))
+                .collect()
+        };
+        let (sr, se) = (stats("r"), stats("eR"));
+        for (i, lab) in ["x̄", "x̃", "x̌", "x̂", "s"].iter().enumerate() {
+            line(
+                &mut s,
+                &format!("r {lab}"),
+                std::array::from_fn(|c| sr[c][i]),
+            );
+        }
+        for (i, lab) in ["x̄", "x̃", "x̌", "x̂", "s"].iter().enumerate() {
+            line(
+                &mut s,
+                &format!("e_R {lab}"),
+                std::array::from_fn(|c| se[c][i]),
+            );
+        }
+        for (lab, v) in THESIS_4_2 {
+            line(&mut s, &format!("thesis {lab}"), v);
+        }
+        let _ = writeln!(
+            s,
+            "table 4.3: r(|θ|, r) and r(|θ|, e_R) (ours, then the thesis'):"
+        );
+        head(&mut s, "");
+        let rows43 = [
+            ("apf_deg", "r", "r(|θ_APF|, r)"),
+            ("apf_deg", "eR", "r(|θ_APF|, e_R)"),
+            ("sev_deg", "r", "r(|θ_SEV|, r)"),
+            ("sev_deg", "eR", "r(|θ_SEV|, e_R)"),
+        ];
+        for (p, kind, lab) in rows43 {
+            line(
+                &mut s,
+                lab,
+                std::array::from_fn(|c| r_with(p, &metrics::name(kind, c, ""))),
+            );
+        }
+        for (i, (_, _, lab)) in rows43.iter().enumerate() {
+            line(&mut s, &format!("thesis {lab}"), THESIS_4_3[i]);
+        }
+        let _ = writeln!(
+            s,
+            "table 4.4: r(|θ|, mean absolute CoP deviation)   AP ours  thesis   ML ours  thesis"
+        );
+        for (i, (p, lab)) in [("apf_deg", "|θ_APF|"), ("sev_deg", "|θ_SEV|")]
+            .iter()
+            .enumerate()
+        {
+            let _ = writeln!(
+                s,
+                "  {lab:<46}{:>8.2}{:>8.2}{:>10.2}{:>8.2}",
+                r_with(p, metrics::COP_DEV_ABS_AP_MM),
+                THESIS_4_4[i][0],
+                r_with(p, metrics::COP_DEV_ABS_ML_MM),
+                THESIS_4_4[i][1]
+            );
+        }
+        // Residual actuators against the undisturbed prediction of the same group.
+        let base = rows.iter().find(|r| {
+            r.baseline && {
+                let mut p = r.params.clone();
+                if let Some(o) = p.as_object_mut() {
+                    o.remove("baseline");
+                }
+                report::label_with(&p, false) == key
+            }
+        });
+        if let Some(b) = base {
+            let b_all = metric(b, metrics::FRAMES_WITH_RESIDUALS).unwrap_or(0.0);
+            let b_force = metric(b, metrics::FRAMES_RESIDUAL_FORCE).unwrap_or(0.0);
+            let total = metric(b, metrics::FRAMES_TOTAL).unwrap_or(f64::NAN);
+            let worst = |k: &str, base: f64| {
+                group
+                    .iter()
+                    .filter_map(|r| metric(r, k).map(|v| (v - base, *r)))
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+            };
+            let at = |r: &ExportRow| {
+                let g = |p: &str| r.params.get(p).and_then(Value::as_f64).unwrap_or(f64::NAN);
+                format!("apf {:+} sev {:+}", g("apf_deg"), g("sev_deg"))
+            };
+            let _ = writeln!(
+                s,
+                "residual actuators: undisturbed {b_all} of {total} frames ({b_force} with a residual force > {:.0} % BW)",
+                100.0 * metrics::RESIDUAL_FORCE_BW
+            );
+            if let (Some((n_all, r_all)), Some((n_force, r_force))) = (
+                worst(metrics::FRAMES_WITH_RESIDUALS, b_all),
+                worst(metrics::FRAMES_RESIDUAL_FORCE, b_force),
+            ) {
+                let _ = writeln!(
+                    s,
+                    "  most frames newly needing them: {n_all} ({:.1} %, {}); newly with a residual force > {:.0} % BW: {n_force} ({:.1} %, {})",
+                    100.0 * n_all / total,
+                    at(r_all),
+                    100.0 * metrics::RESIDUAL_FORCE_BW,
+                    100.0 * n_force / total,
+                    at(r_force)
+                );
+            }
+        }
+        s.push('\n');
+    }
+    s
 }
 
 /// Side of the foot-posture perturbation (`pipeline.foot_posture_side`).
