@@ -783,3 +783,67 @@ fn real_trial_sum_of_feet_is_the_com_acceleration() {
     assert!(w.n >= 60, "{}", w.n);
     assert!(w.r.iter().all(|r| *r > 0.8), "{:?}", w.r);
 }
+
+/// Issue 13: a foot dorsiflexed by 15° through a whole stance keeps its vertical force.
+/// The offset ramps in (raised cosine) during the swing before the stance, holds through
+/// it and ramps out in the swing after, so only the stance foot's posture changes. With
+/// the thesis' printed window (`z_hi` 0.03 m, 0.5 m/s) the disturbed push-off has no
+/// point in the window and the residual actuators carry the body (r well below .97).
+#[test]
+fn dorsiflexed_stance_keeps_the_vertical_force() {
+    let r = real_trial();
+    let s = crate::dynamics::DynamicsSettings::recruitment(FrictionModel::Actuators, 3);
+    let solve = |q: &[Vec<f64>], s: &crate::dynamics::DynamicsSettings| {
+        super::solve_trial_with_arms(r.model, r.muscles, q, r.rate, r.subject, s, r.arms).unwrap()
+    };
+    let base = solve(r.q, &s);
+    let loaded = |k: usize| base.frames[k].feet[0].force[2] >= validate::STANCE_MIN_FZ_BW;
+    // The first whole right stance with 20 unloaded frames before and after it.
+    let n = base.frames.len();
+    let ramp = 20;
+    let start = (ramp..n)
+        .find(|&k| loaded(k) && (k - ramp..k).all(|j| !loaded(j)))
+        .expect("a right stance after a swing");
+    let end = (start..n).find(|&k| !loaded(k)).expect("the stance ends");
+    assert!(end + ramp <= n && (end..end + ramp).all(|k| !loaded(k)));
+    assert!(end - start > 40, "a whole stance: frames {start}..{end}");
+    let ia = r.model.coord_id("ankle_angle_r").unwrap();
+    let offset = |k: usize| {
+        let w = |u: f64| 0.5 - 0.5 * (std::f64::consts::PI * u.clamp(0.0, 1.0)).cos();
+        let up = w((k as f64 - (start - ramp) as f64) / ramp as f64);
+        let down = w(((end + ramp) as f64 - k as f64) / ramp as f64);
+        15f64.to_radians() * up.min(down)
+    };
+    // MyoLeg's ankle angle is dorsiflexion positive.
+    let q: Vec<Vec<f64>> = r
+        .q
+        .iter()
+        .enumerate()
+        .map(|(k, row)| {
+            let mut row = row.clone();
+            row[ia] += offset(k);
+            row
+        })
+        .collect();
+    let fz_r = |d: &DynamicsResult| -> f64 {
+        let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
+            .map(|k| (base.frames[k].feet[0].force[2], d.frames[k].feet[0].force[2]))
+            .unzip();
+        crate::numeric::stats::pearson(&a, &b)
+    };
+    let d = solve(&q, &s);
+    let r_new = fz_r(&d);
+    let mut old = s;
+    old.contact.height_window_m = [-0.10, 0.03];
+    old.contact.velocity_limit = 0.5;
+    old.contact.transition_ratios = [0.5, 0.5];
+    let base_old = solve(r.q, &old);
+    let d_old = solve(&q, &old);
+    let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
+        .map(|k| (base_old.frames[k].feet[0].force[2], d_old.frames[k].feet[0].force[2]))
+        .unzip();
+    let r_old = crate::numeric::stats::pearson(&a, &b);
+    eprintln!("right stance frames {start}..{end}: r(Fz) {r_new:.3} (thesis' printed window: {r_old:.3})");
+    assert!(r_new >= 0.97, "r(Fz) {r_new:.3}");
+    assert!(r_old < 0.9, "the old window should fail this: r {r_old:.3}");
+}
