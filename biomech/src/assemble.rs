@@ -39,6 +39,9 @@ pub struct AssembleSettings {
     pub body_mass_from_plates: bool,
     /// Clean-frame rule: margin of the sole to its plate's edge, m.
     pub sole_plate_margin_m: f64,
+    /// The contact model (the dynamics' own): which points are on the floor, for the
+    /// clean-frame rules, the plates' mass and the balanced trunk's stance frames.
+    pub contact: dynamics::contact::ContactSettings,
 }
 
 impl Default for AssembleSettings {
@@ -55,6 +58,7 @@ impl Default for AssembleSettings {
             arm_swing: true,
             body_mass_from_plates: false,
             sole_plate_margin_m: 0.01,
+            contact: Default::default(),
         }
     }
 }
@@ -112,6 +116,7 @@ impl TrialData {
                 trial.marker_rate_hz,
                 settings.ik.trunk_balance_band,
                 settings.ik.trunk_balance_sagittal,
+                &settings.contact,
             )
             .map_err(|e| Error::Input(format!("{source}: balanced trunk: {e}")))?;
             ik.poses = crate::ik::poses_of(&reference.model, &ik.q);
@@ -134,7 +139,8 @@ impl TrialData {
                 })
                 .collect()
         };
-        let grid = measured::ReferenceGrid::new(&reference, trial.marker_rate_hz)?;
+        let grid =
+            measured::ReferenceGrid::new(&reference, trial.marker_rate_hz, &settings.contact)?;
         let plate_mass = measured::plate_mass(&trial, &feet, &reference, &grid);
         let whole_body = measured::whole_body_force(&trial, &feet, &grid);
         let subject_mass_kg = trial.subject.mass_kg;
@@ -432,7 +438,9 @@ mod tests {
             ]
         };
         let mut measured = [all_clean(), all_clean()];
-        let grid = measured::ReferenceGrid::new(reference, trial.marker_rate_hz).unwrap();
+        let grid =
+            measured::ReferenceGrid::new(reference, trial.marker_rate_hz, &Default::default())
+                .unwrap();
         let d = measured::clean_rules(&mut measured, trial, &feet, &grid, 0.0);
         let right = &measured[0];
         let kept_in_double = (96..104).filter(|&k| right[k].clean).count();

@@ -82,7 +82,7 @@ pub struct PlateMass {
     pub spread_kg: f64,
 }
 
-/// The default contact grid, placed per frame by the reference kinematics.
+/// The contact grid, placed per frame by the reference kinematics.
 pub struct ReferenceGrid {
     set: ContactSet,
     world: Vec<Vec<Vector3<f64>>>,
@@ -91,10 +91,10 @@ pub struct ReferenceGrid {
 }
 
 impl ReferenceGrid {
-    /// Places the default grid on every frame of `reference`.
-    pub fn new(reference: &Reference, rate_hz: f64) -> Result<Self> {
+    /// Places the grid of `contact` on every frame of `reference`.
+    pub fn new(reference: &Reference, rate_hz: f64, contact: &ContactSettings) -> Result<Self> {
         let model = &reference.model;
-        let rules = ContactSettings::default();
+        let rules = *contact;
         let set = ContactSet::myoleg(model, rules.points_per_foot)?;
         let world = reference
             .ik
@@ -506,7 +506,12 @@ mod tests {
     fn plates_weigh_the_subject_consistently() {
         let ctx = bundled_context();
         let feet = bundled_feet();
-        let grid = ReferenceGrid::new(&ctx.reference, ctx.trial.marker_rate_hz).unwrap();
+        let grid = ReferenceGrid::new(
+            &ctx.reference,
+            ctx.trial.marker_rate_hz,
+            &Default::default(),
+        )
+        .unwrap();
         let pm = plate_mass(&ctx.trial, &feet, &ctx.reference, &grid).unwrap();
         let (a, b) = pm.frames;
         // Left Foot Off at 55 (event) to the last frame before the right sole reaches

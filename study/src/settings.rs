@@ -438,6 +438,7 @@ impl PipelineSettings {
         s.noise = i2s_biomech::imu::SensorNoise::xsens_mti1().scaled(self.imu_noise_scale);
         s.tracker = self.tracker.clone();
         s.trunk_sensor = self.imu_trunk_sensor;
+        s.contact = self.contact_settings();
         s
     }
 
@@ -455,6 +456,7 @@ impl PipelineSettings {
             arm_swing: self.arm_swing,
             body_mass_from_plates: self.body_mass == BodyMass::ForcePlates,
             sole_plate_margin_m: self.sole_plate_margin_m,
+            contact: self.contact_settings(),
         }
     }
 

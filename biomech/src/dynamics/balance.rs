@@ -70,8 +70,8 @@ fn stance(
     rate_hz: f64,
     axes: &[Vector3<f64>; 2],
     band: f64,
+    settings: &ContactSettings,
 ) -> Result<Vec<Stance>> {
-    let settings = ContactSettings::default();
     let set = ContactSet::myoleg(model, settings.points_per_foot)?;
     let sp = TrajectorySpline::new(q, rate_hz);
     let mut out = Vec::new();
@@ -79,7 +79,7 @@ fn stance(
         let s = sp.state(k);
         let poses = model.forward(&s.q);
         let motion = body_motion(model, &poses, &s.q, &s.qd);
-        let pts = point_states(model, &set, &poses, &motion, 1.0, &settings);
+        let pts = point_states(model, &set, &poses, &motion, 1.0, settings);
         let active: Vec<usize> = (0..pts.len()).filter(|&i| pts[i].strength > 0.0).collect();
         let feet: Vec<usize> = active.iter().map(|&i| set.points[i].foot.index()).collect();
         if active.is_empty() || feet.iter().any(|&f| f != feet[0]) {
@@ -159,6 +159,7 @@ pub fn balance_trunk(
     rate_hz: f64,
     band: f64,
     sagittal: bool,
+    contact: &ContactSettings,
 ) -> Result<BalanceReport> {
     if !(0.0..=1.0).contains(&band) {
         return Err(ModelError::Input(format!(
@@ -187,7 +188,7 @@ pub fn balance_trunk(
     );
     let prog = d.try_normalize(1e-6).unwrap_or_else(Vector3::x);
     let axes = [Vector3::z().cross(&prog), prog];
-    let ss = stance(model, q_filtered, rate_hz, &axes, band)?;
+    let ss = stance(model, q_filtered, rate_hz, &axes, band, contact)?;
     if ss.is_empty() {
         return Ok(BalanceReport {
             frames: 0,

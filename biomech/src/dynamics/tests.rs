@@ -815,19 +815,23 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
         15f64.to_radians() * up.min(down)
     };
     // MyoLeg's ankle angle is dorsiflexion positive.
-    let q: Vec<Vec<f64>> = r
-        .q
-        .iter()
-        .enumerate()
-        .map(|(k, row)| {
-            let mut row = row.clone();
-            row[ia] += offset(k);
-            row
-        })
-        .collect();
+    let q: Vec<Vec<f64>> =
+        r.q.iter()
+            .enumerate()
+            .map(|(k, row)| {
+                let mut row = row.clone();
+                row[ia] += offset(k);
+                row
+            })
+            .collect();
     let fz_r = |d: &DynamicsResult| -> f64 {
         let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
-            .map(|k| (base.frames[k].feet[0].force[2], d.frames[k].feet[0].force[2]))
+            .map(|k| {
+                (
+                    base.frames[k].feet[0].force[2],
+                    d.frames[k].feet[0].force[2],
+                )
+            })
             .unzip();
         crate::numeric::stats::pearson(&a, &b)
     };
@@ -840,10 +844,17 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
     let base_old = solve(r.q, &old);
     let d_old = solve(&q, &old);
     let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
-        .map(|k| (base_old.frames[k].feet[0].force[2], d_old.frames[k].feet[0].force[2]))
+        .map(|k| {
+            (
+                base_old.frames[k].feet[0].force[2],
+                d_old.frames[k].feet[0].force[2],
+            )
+        })
         .unzip();
     let r_old = crate::numeric::stats::pearson(&a, &b);
-    eprintln!("right stance frames {start}..{end}: r(Fz) {r_new:.3} (thesis' printed window: {r_old:.3})");
+    eprintln!(
+        "right stance frames {start}..{end}: r(Fz) {r_new:.3} (thesis' printed window: {r_old:.3})"
+    );
     assert!(r_new >= 0.97, "r(Fz) {r_new:.3}");
     assert!(r_old < 0.9, "the old window should fail this: r {r_old:.3}");
 }

@@ -39,6 +39,8 @@ pub struct ImuSetup {
     /// anterior, the worst joint RMSE rose from 0.81° to 6.9° with 15 Hz, and the GRF
     /// agreement did not improve.
     pub source_cutoff_hz: f64,
+    /// The dynamics' contact model (the balanced trunk's stance frames).
+    pub contact: crate::dynamics::contact::ContactSettings,
 }
 
 /// Default of [`ImuSetup::source_cutoff_hz`], Hz.
@@ -56,6 +58,7 @@ impl ImuSetup {
             ik: ik.clone(),
             source_cutoff_hz: SOURCE_CUTOFF_HZ,
             ground_from_reference: true,
+            contact: Default::default(),
         }
     }
 }
@@ -173,6 +176,7 @@ pub fn simulate_and_track(
             rate,
             ik.trunk_balance_band,
             ik.trunk_balance_sagittal,
+            &setup.contact,
         )
         .map_err(|e| Error::Input(format!("tracked trunk: balanced: {e}")))?;
     }
