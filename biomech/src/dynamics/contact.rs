@@ -53,6 +53,7 @@
 //! - The cap `f ≤ N` ([`super::RecruitSettings::contact_upper_bound`]; AnyBody runs its
 //!   GRF prediction with `UpperBoundOnOff = Off`) changes little either way and stays
 //!   on by default.
+//!
 //! What no window changes: a subtalar offset rolls the sole about the oblique subtalar
 //! axis, which shifts it 1–4 cm medio-laterally against the centre of pressure the
 //! whole-body dynamics demand. Where that point falls outside the disturbed sole, only a

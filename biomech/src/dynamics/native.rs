@@ -490,11 +490,11 @@ impl NativeSolver {
     /// `h − G x` (the slack implied by `x`), or `−G v` for `affine = false`.
     fn slack(&self, v: &[f64], affine: bool, sl: &mut [f64], sq: &mut [f64]) {
         let c1 = if affine { 1.0 } else { 0.0 };
-        for m in 0..self.nm {
+        for (m, &vm) in v[..self.nm].iter().enumerate() {
             let (lo, hi) = self.muscle_rays(m);
-            sl[lo] = v[m];
+            sl[lo] = vm;
             if let Some(hi) = hi {
-                sl[hi] = c1 - v[m];
+                sl[hi] = c1 - vm;
             }
         }
         let mu = self.mu;
@@ -524,9 +524,9 @@ impl NativeSolver {
     /// `out = Gᵀ (vl, vq)`.
     fn gt_mul(&self, vl: &[f64], vq: &[f64], out: &mut [f64]) {
         out.iter_mut().for_each(|o| *o = 0.0);
-        for m in 0..self.nm {
+        for (m, o) in out[..self.nm].iter_mut().enumerate() {
             let (lo, hi) = self.muscle_rays(m);
-            out[m] = -vl[lo] + hi.map_or(0.0, |hi| vl[hi]);
+            *o = -vl[lo] + hi.map_or(0.0, |hi| vl[hi]);
         }
         let mu = self.mu;
         let base0 = self.contact_rays0();
