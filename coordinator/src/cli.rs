@@ -426,6 +426,18 @@ pub async fn watch(src: &Source, study: &str) -> Result<StudyInfo> {
 }
 
 /// Cancels a study.
+/// `extend`: raises a stored Monte Carlo study's N ([`queue::Queue::extend`]).
+pub async fn extend(db: &Path, study: &str, n: u64) -> Result<queue::ExtendOutcome> {
+    if !db.exists() {
+        return Err(Error::NotFound(format!(
+            "{}: no such database",
+            db.display()
+        )));
+    }
+    let q = queue::Queue::open(db, QueueConfig::default()).await?;
+    q.extend(study, n).await
+}
+
 pub async fn cancel(src: &Source, study: &str) -> Result<u64> {
     match src {
         Source::Db(p) => {

@@ -88,6 +88,18 @@ enum Cmd {
         #[arg(long, env = "I2S_COORDINATOR")]
         coordinator: Option<String>,
     },
+    /// Raise N of a stored Monte Carlo study: the new samples' jobs are added, the done
+    /// ones are kept (sample k is the same whatever N), the study is active again. Run
+    /// it against the database, whether or not a coordinator serves it; workers (or
+    /// `run` with the file's `n` set to the new N) then compute only the new samples.
+    Extend {
+        study: String,
+        /// The new number of samples (more than the stored one).
+        #[arg(long)]
+        n: u64,
+        #[arg(long, env = "I2S_DB", default_value = "i2s-sweep.db")]
+        db: PathBuf,
+    },
     /// One row per job: parameters, status, attempts, worker, timings, metrics.
     Export {
         study: String,
@@ -388,6 +400,18 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
         } => {
             let n = cli::cancel(&source(db, coordinator), &study).await?;
             println!("cancelled study `{study}`: {n} unfinished jobs cancelled");
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Extend { study, n, db } => {
+            let o = cli::extend(&db, &study, n).await?;
+            println!(
+                "extended study `{study}`: monte_carlo.n {} → {}, {} new jobs (hash {}); set n = {} in its file to run it again",
+                o.old_n,
+                o.new_n,
+                o.added,
+                &o.hash[..12],
+                o.new_n
+            );
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Export {

@@ -214,7 +214,20 @@ enum Cmd {
     ),
     Fail(String, LeaseKey, String, FailMode, Reply<FailOutcome>),
     Cancel(String, Reply<u64>),
+    Extend(String, u64, Reply<ExtendOutcome>),
     Reap(Reply<u64>),
+}
+
+/// What `extend` did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ExtendOutcome {
+    pub study_id: i64,
+    pub old_n: u64,
+    pub new_n: u64,
+    /// Jobs added (indexes from the stored job count on).
+    pub added: u64,
+    /// The study's new identity hash (the spec with the new n).
+    pub hash: String,
 }
 
 /// Handle to the queue: cheap to clone.
@@ -262,6 +275,8 @@ impl Queue {
             studies: HashMap::new(),
             baselines: HashMap::new(),
             vtime: HashMap::new(),
+            stop_rules: HashMap::new(),
+            stop_checked: HashMap::new(),
         };
         tokio::spawn(writer.run(rx));
         Ok(Queue {
@@ -331,6 +346,15 @@ impl Queue {
             .await
     }
     /// Cancels a study: its unfinished jobs become `cancelled`.
+    /// Raises `[monte_carlo] n` of a stored study to `n`: the jobs of the new indexes are
+    /// added (samples are per index, so the done ones stay valid and nothing runs twice),
+    /// the stored spec and its hash become those of the spec with the new n, and the
+    /// study is active again.
+    pub async fn extend(&self, study: &str, n: u64) -> Result<ExtendOutcome> {
+        let study = study.to_string();
+        self.call(move |r| Cmd::Extend(study, n, r)).await
+    }
+
     pub async fn cancel(&self, study: &str) -> Result<u64> {
         self.call(|r| Cmd::Cancel(study.into(), r)).await
     }
@@ -383,6 +407,10 @@ struct Writer {
     baselines: HashMap<(i64, u64), Arc<StoredResult>>,
     /// Virtual time of each study for weighted fair leasing.
     vtime: HashMap<i64, f64>,
+    /// Each study's `[monte_carlo] stop_when` rule (parsed once).
+    stop_rules: HashMap<i64, Option<i2s_study::schema::StopWhen>>,
+    /// Done samples at the last `stop_when` check.
+    stop_checked: HashMap<i64, u64>,
 }
 
 type Finish = Box<dyn FnOnce(Option<String>) + Send>;
@@ -444,6 +472,8 @@ impl Writer {
                         let _ = sqlx::query("ROLLBACK").execute(&mut self.conn).await;
                         self.studies.clear();
                         self.baselines.clear();
+                        self.stop_rules.clear();
+                        self.stop_checked.clear();
                         Some(e.to_string())
                     }
                 },
@@ -469,6 +499,7 @@ impl Writer {
             Cmd::Complete(_, _, r) => finisher(r, e(msg)),
             Cmd::Fail(_, _, _, _, r) => finisher(r, e(msg)),
             Cmd::Cancel(_, r) => finisher(r, e(msg)),
+            Cmd::Extend(_, _, r) => finisher(r, e(msg)),
             Cmd::Reap(r) => finisher(r, e(msg)),
         }
     }
@@ -515,6 +546,10 @@ impl Writer {
             }
             Cmd::Cancel(name, r) => {
                 let x = self.cancel(&name).await;
+                finisher(r, x)
+            }
+            Cmd::Extend(name, n, r) => {
+                let x = self.extend(&name, n).await;
                 finisher(r, x)
             }
             Cmd::Reap(r) => {
@@ -586,6 +621,19 @@ impl Writer {
                 .await?;
         }
         let jobs = enumerate(&p.spec);
+        self.insert_jobs(id, &jobs).await?;
+        tracing::info!(study = %p.spec.name, jobs = jobs.len(), hash = %&p.hash[..12], "study submitted");
+        Ok(SubmitOutcome {
+            study_id: id,
+            name: p.spec.name.clone(),
+            hash: p.hash.clone(),
+            job_count: jobs.len() as u64,
+            created: true,
+        })
+    }
+
+    /// Inserts enumerated jobs (waiting for their baseline, or pending).
+    async fn insert_jobs(&mut self, id: i64, jobs: &[i2s_study::schema::JobDef]) -> Result<()> {
         for chunk in jobs.chunks(200) {
             let mut sql = String::from(
                 "INSERT INTO jobs (study_id, idx, params, seed, baseline, depends_on, state) VALUES ",
@@ -613,14 +661,177 @@ impl Writer {
             }
             q.execute(&mut self.conn).await?;
         }
-        tracing::info!(study = %p.spec.name, jobs = jobs.len(), hash = %&p.hash[..12], "study submitted");
-        Ok(SubmitOutcome {
+        Ok(())
+    }
+
+    async fn extend(&mut self, name: &str, n_new: u64) -> Result<ExtendOutcome> {
+        let row = sqlx::query("SELECT id, kind, spec_json, job_count FROM studies WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&mut self.conn)
+            .await?
+            .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
+        let id: i64 = row.get(0);
+        let kind: String = row.get(1);
+        let spec_json: String = row.get(2);
+        let job_count = row.get::<i64, _>(3) as u64;
+        let mut v: Value = serde_json::from_str(&spec_json)
+            .map_err(|e| Error::BadRequest(format!("study `{name}`: stored spec: {e}")))?;
+        let old_n = v
+            .get("monte_carlo")
+            .and_then(|m| m.get("n"))
+            .and_then(Value::as_u64)
+            .ok_or_else(|| {
+                Error::BadRequest(format!(
+                    "study `{name}` is a `{kind}` study: only a Monte Carlo study (`[monte_carlo] n`) can be extended"
+                ))
+            })?;
+        if n_new <= old_n {
+            return Err(Error::BadRequest(format!(
+                "study `{name}`: --n {n_new} must exceed the stored monte_carlo.n = {old_n}; nothing was changed"
+            )));
+        }
+        v["monte_carlo"]["n"] = Value::from(n_new);
+        // The enumeration reads the sample space, seed and kind; the inputs only by count.
+        let mut sv = v.clone();
+        for key in ["trials", "model_files"] {
+            if let Some(a) = sv.get_mut(key).and_then(Value::as_array_mut) {
+                for x in a.iter_mut() {
+                    let n = x.get("name").cloned().unwrap_or(Value::from("input"));
+                    *x = n;
+                }
+            }
+        }
+        let spec: i2s_study::schema::StudySpec = serde_json::from_value(sv)
+            .map_err(|e| Error::BadRequest(format!("study `{name}`: stored spec: {e}")))?;
+        let new: Vec<_> = enumerate(&spec)
+            .into_iter()
+            .filter(|j| j.index >= job_count)
+            .collect();
+        self.insert_jobs(id, &new).await?;
+        // New samples whose baseline is already done are ready; one whose baseline
+        // failed fails as the study's other dependents did.
+        sqlx::query(
+            "UPDATE jobs SET state = 'pending' WHERE study_id = ? AND state = 'waiting'
+               AND depends_on IN (SELECT idx FROM jobs WHERE study_id = ? AND state = 'done')",
+        )
+        .bind(id)
+        .bind(id)
+        .execute(&mut self.conn)
+        .await?;
+        sqlx::query(
+            "UPDATE jobs SET state = 'failed', finished_at = ?,
+                 last_error = 'baseline job ' || depends_on || ' failed (before the study was extended)'
+             WHERE study_id = ? AND state = 'waiting'
+               AND depends_on IN (SELECT idx FROM jobs WHERE study_id = ? AND state = 'failed')",
+        )
+        .bind(now())
+        .bind(id)
+        .bind(id)
+        .execute(&mut self.conn)
+        .await?;
+        let canonical = crate::spec::canonical_json(&v);
+        let hash = i2s_study::spec::sha256_hex(canonical.as_bytes());
+        sqlx::query(
+            "UPDATE studies SET spec_hash = ?, spec_json = ?, job_count = ?, state = 'active', finished_at = NULL,
+                 spec_toml = spec_toml || ? WHERE id = ?",
+        )
+        .bind(&hash)
+        .bind(&canonical)
+        .bind((job_count + new.len() as u64) as i64)
+        .bind(format!("\n# coordinator extend: monte_carlo.n = {n_new} (was {old_n})\n"))
+        .bind(id)
+        .execute(&mut self.conn)
+        .await?;
+        self.studies.remove(&id);
+        self.stop_rules.remove(&id);
+        self.stop_checked.remove(&id);
+        self.maybe_finish(id, now()).await?;
+        tracing::info!(
+            study = name,
+            old_n,
+            n_new,
+            added = new.len(),
+            "study extended"
+        );
+        Ok(ExtendOutcome {
             study_id: id,
-            name: p.spec.name.clone(),
-            hash: p.hash.clone(),
-            job_count: jobs.len() as u64,
-            created: true,
+            old_n,
+            new_n: n_new,
+            added: new.len() as u64,
+            hash,
         })
+    }
+
+    /// `[monte_carlo] stop_when`: once the rule holds over the done samples, the
+    /// study's waiting and pending jobs are cancelled (leased ones finish). Checked
+    /// after completions, at most once per 2 % more done samples.
+    async fn maybe_stop(&mut self, sid: i64, t: f64) -> Result<()> {
+        let rule = match self.stop_rules.get(&sid) {
+            Some(r) => r.clone(),
+            None => {
+                let m = self.meta(sid).await?;
+                let r = serde_json::from_str::<Value>(&m.spec_json)
+                    .ok()
+                    .and_then(|v| v.get("monte_carlo")?.get("stop_when").cloned())
+                    .and_then(|v| serde_json::from_value::<i2s_study::schema::StopWhen>(v).ok());
+                self.stop_rules.insert(sid, r.clone());
+                r
+            }
+        };
+        let Some(rule) = rule else {
+            return Ok(());
+        };
+        let done = sqlx::query(
+            "SELECT COUNT(*) FROM jobs WHERE study_id = ? AND state = 'done' AND baseline = 0",
+        )
+        .bind(sid)
+        .fetch_one(&mut self.conn)
+        .await?
+        .get::<i64, _>(0) as u64;
+        let last = self.stop_checked.get(&sid).copied().unwrap_or(0);
+        if done < rule.min_samples || done < last + (done / 50).max(1) {
+            return Ok(());
+        }
+        self.stop_checked.insert(sid, done);
+        let rows = sqlx::query(
+            "SELECT metrics FROM jobs WHERE study_id = ? AND state = 'done' AND baseline = 0",
+        )
+        .bind(sid)
+        .fetch_all(&mut self.conn)
+        .await?;
+        let values: Vec<f64> = rows
+            .iter()
+            .filter_map(|r| {
+                parse_metrics(r.get::<Option<String>, _>(0).as_deref())
+                    .get(&rule.metric)
+                    .copied()
+                    .flatten()
+                    .filter(|v| v.is_finite())
+            })
+            .collect();
+        let Some((true, half)) = rule.check(&values) else {
+            return Ok(());
+        };
+        let why = format!(
+            "stop_when: the 95 % CI of the mean {} over {} samples is ±{half:.4} ≤ ±{}",
+            rule.metric,
+            values.len(),
+            rule.ci_half_width
+        );
+        let n = sqlx::query(
+            "UPDATE jobs SET state = 'cancelled', finished_at = ?, last_error = ?
+             WHERE study_id = ? AND state IN ('waiting', 'pending')",
+        )
+        .bind(t)
+        .bind(&why)
+        .bind(sid)
+        .execute(&mut self.conn)
+        .await?
+        .rows_affected();
+        if n > 0 {
+            tracing::info!(study = sid, cancelled = n, "{why}");
+        }
+        Ok(())
     }
 
     async fn meta(&mut self, id: i64) -> Result<Arc<StudyMeta>> {
@@ -931,6 +1142,7 @@ impl Writer {
         touched.sort_unstable();
         touched.dedup();
         for s in touched {
+            self.maybe_stop(s, t).await?;
             self.maybe_finish(s, t).await?;
         }
         Ok(out)

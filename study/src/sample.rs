@@ -36,6 +36,32 @@ pub(crate) fn validate_monte_carlo(spec: &StudySpec, file: &str) -> Result<()> {
     if mc.n == 0 {
         return Err(spec_err(file, "monte_carlo.n", 0, "must be at least 1"));
     }
+    if let Some(s) = &mc.stop_when {
+        if s.metric.trim().is_empty() {
+            return Err(spec_err(
+                file,
+                "monte_carlo.stop_when.metric",
+                "\"\"",
+                "must name a metric the sample jobs write (e.g. \"r_fz\")",
+            ));
+        }
+        if !(s.ci_half_width.is_finite() && s.ci_half_width > 0.0) {
+            return Err(spec_err(
+                file,
+                "monte_carlo.stop_when.ci_half_width",
+                s.ci_half_width,
+                "must be a finite number > 0",
+            ));
+        }
+        if s.min_samples < 2 {
+            return Err(spec_err(
+                file,
+                "monte_carlo.stop_when.min_samples",
+                s.min_samples,
+                "must be at least 2 (a CI needs two samples)",
+            ));
+        }
+    }
     for (name, d) in &mc.params {
         let field = format!("monte_carlo.params.{name}");
         match d {

@@ -69,6 +69,50 @@ pub struct MonteCarlo {
     /// Per-parameter distributions, drawn in name order from the job's seed.
     #[serde(default)]
     pub params: BTreeMap<String, Distribution>,
+    /// Stop early once the mean of a metric is known well enough: the remaining
+    /// samples are cancelled (done ones are kept; `coordinator extend` can add more).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop_when: Option<StopWhen>,
+}
+
+/// `[monte_carlo] stop_when = { metric = "r_fz", ci_half_width = 0.005 }`: once at
+/// least `min_samples` samples are done and the half-width of the 95 % bootstrap CI of
+/// the metric's mean over them ([`STOP_WHEN_RESAMPLES`] resamples, seed
+/// [`STOP_WHEN_SEED`], as the report's CI) is at most `ci_half_width`, the study's
+/// pending samples are cancelled. Jobs without the metric (a diverged track) do not count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StopWhen {
+    /// A metric every sample job writes (e.g. `r_fz`, `r_activation_total`).
+    pub metric: String,
+    /// Target half-width of the 95 % CI of the mean, > 0.
+    pub ci_half_width: f64,
+    /// Samples needed before the rule is checked (default 20).
+    #[serde(default = "default_min_samples")]
+    pub min_samples: u64,
+}
+
+fn default_min_samples() -> u64 {
+    20
+}
+
+/// Bootstrap resamples of the `stop_when` CI (the report uses the same).
+pub const STOP_WHEN_RESAMPLES: usize = 1000;
+/// Seed of the `stop_when` bootstrap (the report uses the same).
+pub const STOP_WHEN_SEED: u64 = 7;
+
+impl StopWhen {
+    /// Whether the rule is met by these values of the metric (the done samples');
+    /// returns the CI half-width when it is checked at all.
+    pub fn check(&self, values: &[f64]) -> Option<(bool, f64)> {
+        if (values.len() as u64) < self.min_samples.max(2) {
+            return None;
+        }
+        let (lo, hi) =
+            i2s_biomech::numeric::stats::bootstrap_ci(values, STOP_WHEN_RESAMPLES, STOP_WHEN_SEED);
+        let half = 0.5 * (hi - lo);
+        Some((half <= self.ci_half_width, half))
+    }
 }
 
 /// A study spec: as written in its TOML file ([`StudySpec`]: input paths, typed

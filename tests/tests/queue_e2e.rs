@@ -479,3 +479,106 @@ async fn validation_only_worker_never_gets_foot_posture_jobs() {
     let stats = c.shutdown().await;
     assert_eq!(stats.iter().map(|s| s.rejected).sum::<u64>(), 0);
 }
+
+/// A Monte Carlo spec of `n` samples for the test executor (its metric `u0` is
+/// uniform on [0, 1), drawn from the job's seed).
+fn monte_carlo_spec(name: &str, n: u64, extra: &str) -> String {
+    format!(
+        "name = \"{name}\"\nseed = 9\nkind = \"monte_carlo\"\ntrials = [\"trial.bin\"]\n\
+         [monte_carlo]\nn = {n}\n{extra}\n\
+         [monte_carlo.params.theta_seg_deg]\ndistribution = \"uniform\"\nmin = -6\nmax = 6\n\
+         [monte_carlo.params.theta_lat_deg]\ndistribution = \"uniform\"\nmin = -6\nmax = 6\n"
+    )
+}
+
+/// Issue 14, must show 5: `stop_when` ends a Monte Carlo study once the bootstrap CI
+/// of the metric's mean is narrow enough. With u0 ~ U(0, 1) (sd 0.289) a half-width of
+/// 0.04 needs about (1.96 · 0.289 / 0.04)² ≈ 200 samples of the 800.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stop_when_ends_a_monte_carlo_study_early() {
+    let exec = Arc::new(TestExecutor::new());
+    let c = start_cluster(2, 2, exec.clone()).await;
+    let spec = monte_carlo_spec(
+        "mc-stop",
+        800,
+        "stop_when = { metric = \"u0\", ci_half_width = 0.04 }",
+    );
+    c.submit(&spec, b"trial").await;
+    let s = c.wait_finished("mc-stop", Duration::from_secs(120)).await;
+    let rows = c.export("mc-stop").await;
+    let done: Vec<f64> = rows
+        .iter()
+        .filter(|r| !r.baseline && r.status == JobState::Done)
+        .map(|r| r.metrics["u0"].unwrap())
+        .collect();
+    let cancelled: Vec<_> = rows
+        .iter()
+        .filter(|r| r.status == JobState::Cancelled)
+        .collect();
+    assert_eq!(s.state, StudyState::Finished, "{s:?}");
+    assert!(
+        (100..=400).contains(&done.len()),
+        "{} samples done before stopping",
+        done.len()
+    );
+    assert_eq!(
+        done.len() + cancelled.len(),
+        800,
+        "every sample done or cancelled"
+    );
+    assert!(cancelled
+        .iter()
+        .all(|r| r.error.as_deref().unwrap_or("").contains("stop_when")));
+    let (lo, hi) = i2s_biomech::numeric::stats::bootstrap_ci(&done, 1000, 7);
+    assert!(
+        0.5 * (hi - lo) <= 0.044,
+        "CI half-width {}",
+        0.5 * (hi - lo)
+    );
+    // No sample ran twice, nothing cancelled ran at all.
+    let ran: std::collections::BTreeSet<u64> = exec.executions().iter().map(|e| e.1).collect();
+    assert_eq!(ran.len(), exec.executions().len());
+    assert!(cancelled.iter().all(|r| !ran.contains(&r.index)));
+    c.shutdown().await;
+}
+
+/// Issue 14, must show 5: `extend` from N = 50 to 100 runs exactly the 50 new samples,
+/// and the export equals a fresh N = 100 study's; the file with n = 100 then attaches
+/// to the extended study.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn extend_runs_only_the_new_samples() {
+    let exec = Arc::new(TestExecutor::new());
+    let c = start_cluster(2, 2, exec.clone()).await;
+    c.submit(&monte_carlo_spec("mc-ext", 50, ""), b"trial")
+        .await;
+    c.wait_finished("mc-ext", Duration::from_secs(60)).await;
+    assert_eq!(exec.executions().len(), 51);
+    // Shrinking or a grid study is refused, nothing changes.
+    assert!(c.server.queue.extend("mc-ext", 50).await.is_err());
+    let o = c.server.queue.extend("mc-ext", 100).await.unwrap();
+    assert_eq!((o.old_n, o.new_n, o.added), (50, 100, 50));
+    let s = c.wait_finished("mc-ext", Duration::from_secs(60)).await;
+    assert_eq!(s.count(JobState::Done), 101, "{s:?}");
+    let runs = exec.executions();
+    assert_eq!(runs.len(), 101, "only the 50 new samples ran");
+    let new: std::collections::BTreeSet<u64> = runs[51..].iter().map(|e| e.1).collect();
+    assert_eq!(new, (51..101).collect());
+    // The same spec file with n = 100 is the extended study.
+    let p = i2s_coordinator::spec::prepare(
+        &monte_carlo_spec("mc-ext", 100, ""),
+        "test.toml",
+        &BTreeMap::from([("trial.bin".to_string(), b"trial".to_vec())]),
+    )
+    .unwrap();
+    assert_eq!(p.hash, o.hash);
+    let again = c.server.queue.submit(p).await.unwrap();
+    assert!(!again.created);
+    // A fresh N = 100 study of the same seed gives the same export.
+    c.submit(&monte_carlo_spec("mc-fresh", 100, ""), b"trial")
+        .await;
+    c.wait_finished("mc-fresh", Duration::from_secs(60)).await;
+    let a = results_view(&c.export("mc-ext").await);
+    let b = results_view(&c.export("mc-fresh").await);
+    assert_eq!(a, b);
+    c.shutdown().await;
+}

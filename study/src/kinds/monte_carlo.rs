@@ -119,7 +119,24 @@ impl Kind for MonteCarlo {
     }
 
     fn report(&self, rows: &[crate::job::ExportRow]) -> String {
-        let mut s = i2s::report(rows, &[]);
+        let mut s = String::new();
+        let stopped: Vec<&crate::job::ExportRow> = rows
+            .iter()
+            .filter(|r| {
+                r.status == crate::job::JobState::Cancelled
+                    && r.error
+                        .as_deref()
+                        .is_some_and(|e| e.starts_with("stop_when"))
+            })
+            .collect();
+        if let Some(first) = stopped.first() {
+            s.push_str(&format!(
+                "stopped early, {} samples cancelled: {}\n",
+                stopped.len(),
+                first.error.as_deref().unwrap_or_default()
+            ));
+        }
+        s.push_str(&i2s::report(rows, &[]));
         s.push_str(
             "thesis (tables 4.9/4.10, §4.2.5): mean r of Fz .99 at ±6°, .96 at ±12°; total activation r .86 at ±6°, .70 at ±12°\n",
         );
