@@ -133,10 +133,137 @@ pub fn baseline_job(
         );
     }
     metrics::solver_metrics(&mut m, &markers);
+    for (name, w) in activation_weights(ctx, &markers.muscle_names) {
+        m.insert(format!("w_act_{name}"), w);
+    }
     Ok(JobOutput {
         metrics: m,
         artifact: None,
     })
+}
+
+/// The weight of each muscle (sides together) in the total activation:
+/// `(F0_right + F0_left) / ΣF0` over the model's muscles (thesis §4.1.2).
+pub fn activation_weights(ctx: &TrialContext, names: &[String]) -> BTreeMap<String, f64> {
+    let f0 = ctx.muscles.f0();
+    let total: f64 = f0.iter().take(names.len()).sum();
+    let mut w = BTreeMap::new();
+    for (name, f) in names.iter().zip(&f0) {
+        *w.entry(muscle_base_name(name).to_string()).or_insert(0.0) += f / total.max(1e-12);
+    }
+    w
+}
+
+/// A muscle's name without its side suffix.
+fn muscle_base_name(name: &str) -> &str {
+    name.strip_suffix("_r")
+        .or_else(|| name.strip_suffix("_l"))
+        .unwrap_or(name)
+}
+
+/// MyoLeg muscles with a clear counterpart in the thesis' TLEM tables 4.11/4.12: its
+/// mean activation r at ±12° and ±6° (for TLEM muscles split in parts, the part with the
+/// largest weight).
+const THESIS_MUSCLES: [(&str, &str, f64, f64); 25] = [
+    ("gasmed", "GastrocnemiusMedialis", 0.78, 0.90),
+    ("vaslat", "VastusLateralisSuperior", 0.78, 0.93),
+    ("soleus", "SoleusMedialis", 0.86, 0.93),
+    ("bflh", "BicepsFemorisCaputLongum", 0.81, 0.93),
+    ("gaslat", "GastrocnemiusLateralis", 0.80, 0.92),
+    ("semimem", "Semimembranosus", 0.68, 0.85),
+    ("semiten", "Semitendinosus", 0.65, 0.83),
+    ("recfem", "RectusFemoris", 0.78, 0.91),
+    ("vasmed", "VastusMedialisMid", 0.78, 0.93),
+    ("piri", "Piriformis", 0.69, 0.91),
+    ("fhl", "FlexorHallucisLongus", 0.47, 0.68),
+    ("tibant", "TibialisAnterior", 0.16, 0.44),
+    ("perlong", "PeroneusLongus", 0.46, 0.68),
+    ("tibpost", "TibialisPosteriorMedialis", 0.53, 0.74),
+    ("vasint", "VastusIntermedius", 0.78, 0.93),
+    ("sart", "SartoriusProximal", 0.72, 0.86),
+    ("perbrev", "PeroneusBrevis", 0.48, 0.70),
+    ("iliacus", "IliacusMid", 0.74, 0.88),
+    ("tfl", "TensorFasciaeLatae", 0.77, 0.89),
+    ("bfsh", "BicepsFemorisCaputBreve", 0.57, 0.80),
+    ("addlong", "AdductorLongus", 0.70, 0.85),
+    ("grac", "Gracilis", 0.53, 0.77),
+    ("fdl", "FlexorDigitorumLongus", 0.42, 0.65),
+    ("edl", "ExtensorDigitorumLongus", 0.51, 0.67),
+    ("ehl", "ExtensorHallucisLongus", 0.57, 0.74),
+];
+
+/// Thesis tables 4.11/4.12, weighted sum: mean r of the total activation at ±12°, ±6°.
+const THESIS_TOTAL_ACTIVATION: (f64, f64) = (0.70, 0.86);
+
+/// Tables 4.11/4.12: activation r per muscle (left and right averaged), ranked by the
+/// muscle's weight in the total, x̄ x̃ x̌ s over the samples, beside the thesis' mean r of
+/// the TLEM muscle it corresponds to, and the weighted total.
+pub fn muscle_table(rows: &[crate::job::ExportRow]) -> String {
+    use i2s_biomech::numeric::stats::summary;
+    use std::fmt::Write as _;
+    let metric = |r: &crate::job::ExportRow, k: &str| r.metrics.get(k).copied().flatten();
+    let Some(base) = rows.iter().find(|r| r.baseline) else {
+        return String::new();
+    };
+    let mut weights: Vec<(String, f64)> = base
+        .metrics
+        .iter()
+        .filter_map(|(k, v)| Some((k.strip_prefix("w_act_")?.to_string(), (*v)?)))
+        .collect();
+    if weights.is_empty() {
+        return String::new();
+    }
+    weights.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let samples: Vec<&crate::job::ExportRow> = rows
+        .iter()
+        .filter(|r| !r.baseline && r.status == crate::job::JobState::Done)
+        .collect();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "tables 4.11/4.12: activation r per muscle (left and right averaged), by weight w in the total"
+    );
+    let _ = writeln!(
+        s,
+        "{:<12}{:>7}{:>8}{:>8}{:>8}{:>8}   {:<28}{:>6}{:>6}",
+        "muscle", "w", "r x̄", "r x̃", "r x̌", "s", "thesis (TLEM)", "±12°", "±6°"
+    );
+    for (name, w) in &weights {
+        let v: Vec<f64> = samples
+            .iter()
+            .filter_map(|r| metric(r, &format!("r_act_{name}")).filter(|x| x.is_finite()))
+            .collect();
+        if v.is_empty() {
+            continue;
+        }
+        let [mean, med, min, _, sd] = summary(&v);
+        let thesis = THESIS_MUSCLES
+            .iter()
+            .find(|t| t.0 == name)
+            .map(|t| format!("{:<28}{:>6.2}{:>6.2}", t.1, t.2, t.3))
+            .unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "{name:<12}{w:>7.4}{mean:>8.3}{med:>8.3}{min:>8.3}{sd:>8.3}   {thesis}"
+        );
+    }
+    let total: Vec<f64> = samples
+        .iter()
+        .filter_map(|r| metric(r, "r_activation_total").filter(|x| x.is_finite()))
+        .collect();
+    if !total.is_empty() {
+        let [mean, med, min, _, sd] = summary(&total);
+        let _ = writeln!(
+            s,
+            "{:<12}{:>7.4}{mean:>8.3}{med:>8.3}{min:>8.3}{sd:>8.3}   {:<28}{:>6.2}{:>6.2}",
+            "weighted",
+            weights.iter().map(|w| w.1).sum::<f64>(),
+            "Weighted Sum",
+            THESIS_TOTAL_ACTIVATION.0,
+            THESIS_TOTAL_ACTIVATION.1
+        );
+    }
+    s
 }
 
 fn health_metrics(m: &mut BTreeMap<String, f64>, t: &Tracked) {
@@ -254,12 +381,9 @@ fn activation_metrics(
         }
         let r = i2s_biomech::numeric::stats::pearson(&b, &a);
         if r.is_finite() {
-            let name = &base.muscle_names[i];
-            let base_name = name
-                .strip_suffix("_r")
-                .or_else(|| name.strip_suffix("_l"))
-                .unwrap_or(name);
-            let e = per.entry(base_name.to_string()).or_insert((0.0, 0));
+            let e = per
+                .entry(muscle_base_name(&base.muscle_names[i]).to_string())
+                .or_insert((0.0, 0));
             e.0 += r;
             e.1 += 1;
         }

@@ -323,6 +323,82 @@ fn colour(v: f64, lo: f64, hi: f64) -> RGBColor {
 }
 
 /// Creates `dir` for a plot.
+/// The running mean of `metric` over the done samples in index order against the number
+/// of samples N, with its 95 % bootstrap CI band (how many samples a Monte Carlo study
+/// needs). Returns false when fewer than 3 samples carry the metric.
+pub fn running_mean(rows: &[ExportRow], metric: &str, title: &str, path: &Path) -> Result<bool> {
+    let mut v: Vec<(u64, f64)> = rows
+        .iter()
+        .filter(|r| r.status == JobState::Done && !r.baseline)
+        .filter_map(|r| {
+            let m = r.metrics.get(metric).copied().flatten()?;
+            m.is_finite().then_some((r.index, m))
+        })
+        .collect();
+    if v.len() < 3 {
+        return Ok(false);
+    }
+    v.sort_by_key(|x| x.0);
+    let values: Vec<f64> = v.iter().map(|x| x.1).collect();
+    // At most ~100 evaluation points; the CI from 500 resamples per point.
+    let step = (values.len() / 100).max(1);
+    let mut pts = Vec::new();
+    for n in (3..=values.len())
+        .step_by(step)
+        .chain(std::iter::once(values.len()))
+    {
+        let head = &values[..n];
+        let mean = head.iter().sum::<f64>() / n as f64;
+        let (lo, hi) = i2s_biomech::numeric::stats::bootstrap_ci(head, 500, 7);
+        pts.push((n as f64, mean, lo, hi));
+    }
+    pts.dedup_by(|a, b| a.0 == b.0);
+    let (ymin, ymax) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.2), b.max(p.3))
+        });
+    let pad = 0.05 * (ymax - ymin).max(1e-6);
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (800, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
+        .build_cartesian_2d(
+            0.0..pts.last().unwrap().0 * 1.02,
+            (ymin - pad)..(ymax + pad),
+        )
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("samples N")
+        .y_desc(format!("mean {metric}"))
+        .draw()
+        .map_err(&e)?;
+    let band: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|p| (p.0, p.3))
+        .chain(pts.iter().rev().map(|p| (p.0, p.2)))
+        .collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(
+            band,
+            RGBColor(31, 119, 180).mix(0.2).filled(),
+        )))
+        .map_err(&e)?;
+    chart
+        .draw_series(LineSeries::new(
+            pts.iter().map(|p| (p.0, p.1)),
+            RGBColor(31, 119, 180).stroke_width(2),
+        ))
+        .map_err(&e)?;
+    root.present().map_err(&e)?;
+    Ok(true)
+}
+
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| Error::io(dir.to_path_buf(), source))
 }
@@ -482,5 +558,26 @@ mod tests {
             .and_then(|rest| rest.split('"').next())
             .unwrap_or_default()
             .to_string()
+    }
+
+    #[test]
+    fn running_mean_draws_the_mean_and_its_band() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rm.svg");
+        // Two samples are too few; 60 draw a band and a line.
+        let few: Vec<ExportRow> = (1..3)
+            .map(|i| row(i, json!({}), &[("r_fz", 0.5)]))
+            .collect();
+        assert!(!running_mean(&few, "r_fz", "t", &path).unwrap());
+        let rows: Vec<ExportRow> = (1..61)
+            .map(|i| row(i, json!({}), &[("r_fz", 0.9 + 0.001 * (i % 7) as f64)]))
+            .collect();
+        assert!(running_mean(&rows, "r_fz", "running mean", &path).unwrap());
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            svg.contains("<polygon") && svg.contains("<polyline"),
+            "band and line"
+        );
+        assert!(svg.contains("samples N"));
     }
 }

@@ -137,10 +137,30 @@ impl Kind for MonteCarlo {
             ));
         }
         s.push_str(&i2s::report(rows, &[]));
+        s.push_str(&i2s::muscle_table(rows));
         s.push_str(
             "thesis (tables 4.9/4.10, §4.2.5): mean r of Fz .99 at ±6°, .96 at ±12°; total activation r .86 at ±6°, .70 at ±12°\n",
         );
         s
+    }
+
+    /// The running mean with its 95 % CI against N for r of Fz, My and the total
+    /// activation.
+    fn plots(
+        &self,
+        rows: &[crate::job::ExportRow],
+        dir: &std::path::Path,
+    ) -> Result<Vec<std::path::PathBuf>> {
+        let mut written = Vec::new();
+        for m in ["r_fz", "r_my", "r_activation_total"] {
+            crate::plots::ensure_dir(dir)?;
+            let path = dir.join(format!("monte_carlo_running_mean_{m}.svg"));
+            let title = format!("running mean of {m} with its 95 % bootstrap CI");
+            if crate::plots::running_mean(rows, m, &title, &path)? {
+                written.push(path);
+            }
+        }
+        Ok(written)
     }
 
     fn run(

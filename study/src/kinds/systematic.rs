@@ -91,6 +91,41 @@ impl Kind for Systematic {
         i2s::report(rows, &["segment", "config"])
     }
 
+    /// Error surfaces over θ_seg × θ_lat per segment, configuration and metric (thesis
+    /// figures A.8–A.15): `r` of Fx, Fz and My and e_R of Fz.
+    fn plots(
+        &self,
+        rows: &[crate::job::ExportRow],
+        dir: &std::path::Path,
+    ) -> Result<Vec<std::path::PathBuf>> {
+        let samples: Vec<&crate::job::ExportRow> = rows.iter().filter(|r| !r.baseline).collect();
+        let mut written = Vec::new();
+        for (key, group) in
+            crate::report::group_by_params_except(&samples, &["theta_seg_deg", "theta_lat_deg"])
+        {
+            for m in ["r_fx", "r_fz", "r_my", "eR_fz"] {
+                crate::plots::ensure_dir(dir)?;
+                let slug: String = key
+                    .chars()
+                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                    .collect();
+                let path = dir.join(format!("systematic_{m}_{slug}.svg"));
+                let title = format!("{m} over θ_seg × θ_lat, {key}");
+                if crate::plots::heat_map(
+                    &group,
+                    "theta_seg_deg",
+                    "theta_lat_deg",
+                    m,
+                    &title,
+                    &path,
+                )? {
+                    written.push(path);
+                }
+            }
+        }
+        Ok(written)
+    }
+
     fn job_count(&self, spec: &StudySpec) -> u64 {
         1 + spec::grid_size(spec)
     }
