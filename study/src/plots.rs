@@ -399,6 +399,128 @@ pub fn running_mean(rows: &[ExportRow], metric: &str, title: &str, path: &Path) 
     Ok(true)
 }
 
+/// Quantile `p` of sorted values (linear interpolation).
+fn quantile(sorted: &[f64], p: f64) -> f64 {
+    let h = p * (sorted.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+/// Boxplots of r and e_R per component over the done samples (thesis figures 4.3–4.6):
+/// two panels, boxes from the lower to the upper quartile with the median, whiskers to
+/// the most extreme values within 1.5 IQR, the values beyond as points. Returns false
+/// when no sample has the metrics.
+pub fn boxplots(rows: &[&ExportRow], title: &str, path: &Path) -> Result<bool> {
+    let values = |prefix: &str, c: &str| -> Vec<f64> {
+        let mut v: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.status == JobState::Done && !r.baseline)
+            .filter_map(|r| r.metrics.get(&format!("{prefix}_{c}")).copied().flatten())
+            .filter(|x| x.is_finite())
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    if COMPONENTS.iter().all(|c| values("r", c).is_empty()) {
+        return Ok(false);
+    }
+    let e = draw_err(path);
+    let root = SVGBackend::new(path, (1000, 460)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let root = root.titled(title, ("sans-serif", 18)).map_err(&e)?;
+    let panels = root.split_evenly((1, 2));
+    for (prefix, area) in ["r", "eR"].iter().zip(panels.iter()) {
+        let sets: Vec<Vec<f64>> = COMPONENTS.iter().map(|c| values(prefix, c)).collect();
+        let (lo, hi) = sets
+            .iter()
+            .flatten()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
+                (a.min(x), b.max(x))
+            });
+        if !lo.is_finite() {
+            continue;
+        }
+        let pad = 0.05 * (hi - lo).max(1e-6);
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-0.5f64..5.5f64, (lo - pad)..(hi + pad))
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(6)
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && (0.0..6.0).contains(&i) {
+                    component_label(i as usize)
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc(if *prefix == "r" { "r" } else { "e_R" })
+            .draw()
+            .map_err(&e)?;
+        let colour = RGBColor(31, 119, 180);
+        for (i, v) in sets.iter().enumerate() {
+            if v.is_empty() {
+                continue;
+            }
+            let x = i as f64;
+            let (q1, med, q3) = (quantile(v, 0.25), quantile(v, 0.5), quantile(v, 0.75));
+            let iqr = q3 - q1;
+            let low = v
+                .iter()
+                .copied()
+                .find(|&y| y >= q1 - 1.5 * iqr)
+                .unwrap_or(q1);
+            let high = v
+                .iter()
+                .rev()
+                .copied()
+                .find(|&y| y <= q3 + 1.5 * iqr)
+                .unwrap_or(q3);
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x - 0.3, q1), (x + 0.3, q3)],
+                    colour.mix(0.25).filled(),
+                )))
+                .map_err(&e)?;
+            let lines = [
+                vec![
+                    (x - 0.3, q1),
+                    (x + 0.3, q1),
+                    (x + 0.3, q3),
+                    (x - 0.3, q3),
+                    (x - 0.3, q1),
+                ],
+                vec![(x - 0.3, med), (x + 0.3, med)],
+                vec![(x, q3), (x, high)],
+                vec![(x, q1), (x, low)],
+                vec![(x - 0.15, high), (x + 0.15, high)],
+                vec![(x - 0.15, low), (x + 0.15, low)],
+            ];
+            chart
+                .draw_series(
+                    lines
+                        .into_iter()
+                        .map(|l| PathElement::new(l, colour.stroke_width(2))),
+                )
+                .map_err(&e)?;
+            chart
+                .draw_series(
+                    v.iter()
+                        .filter(|&&y| y < low || y > high)
+                        .map(|&y| Circle::new((x, y), 2, colour)),
+                )
+                .map_err(&e)?;
+        }
+    }
+    root.present().map_err(&e)?;
+    Ok(true)
+}
+
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|source| Error::io(dir.to_path_buf(), source))
 }
@@ -579,5 +701,36 @@ mod tests {
             "band and line"
         );
         assert!(svg.contains("samples N"));
+    }
+
+    #[test]
+    fn boxplots_draw_a_box_per_component_and_panel() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("box.svg");
+        let rows: Vec<ExportRow> = (1..41)
+            .map(|i| {
+                let m: Vec<(String, f64)> = COMPONENTS
+                    .iter()
+                    .flat_map(|c| {
+                        [
+                            (format!("r_{c}"), 0.9 + 0.002 * (i % 9) as f64),
+                            (format!("eR_{c}"), 0.05 + 0.001 * (i % 5) as f64),
+                        ]
+                    })
+                    .collect();
+                ExportRow::done(i, json!({}), m)
+            })
+            .collect();
+        let refs: Vec<&ExportRow> = rows.iter().collect();
+        assert!(boxplots(&refs, "boxes", &path).unwrap());
+        let svg = std::fs::read_to_string(&path).unwrap();
+        // 12 boxes (6 components × r, e_R), each drawn as a filled rectangle.
+        let rects = svg.matches("<rect").count();
+        assert!(
+            rects > 12,
+            "{rects} rectangles (background + 12 boxes expected)"
+        );
+        assert!(quantile(&[1.0, 2.0, 3.0, 4.0], 0.5) == 2.5);
+        assert!(!boxplots(&[], "none", &path).unwrap());
     }
 }

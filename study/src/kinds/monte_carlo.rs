@@ -152,6 +152,12 @@ impl Kind for MonteCarlo {
         dir: &std::path::Path,
     ) -> Result<Vec<std::path::PathBuf>> {
         let mut written = Vec::new();
+        crate::plots::ensure_dir(dir)?;
+        let all: Vec<&crate::job::ExportRow> = rows.iter().collect();
+        let path = dir.join("monte_carlo_boxplots.svg");
+        if crate::plots::boxplots(&all, "r and e_R per component over the samples", &path)? {
+            written.push(path);
+        }
         for m in ["r_fz", "r_my", "r_activation_total"] {
             crate::plots::ensure_dir(dir)?;
             let path = dir.join(format!("monte_carlo_running_mean_{m}.svg"));

@@ -103,12 +103,16 @@ impl Kind for Systematic {
         for (key, group) in
             crate::report::group_by_params_except(&samples, &["theta_seg_deg", "theta_lat_deg"])
         {
+            crate::plots::ensure_dir(dir)?;
+            let slug: String = key
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                .collect();
+            let path = dir.join(format!("systematic_boxplots_{slug}.svg"));
+            if crate::plots::boxplots(&group, &format!("r and e_R per component, {key}"), &path)? {
+                written.push(path);
+            }
             for m in ["r_fx", "r_fz", "r_my", "eR_fz"] {
-                crate::plots::ensure_dir(dir)?;
-                let slug: String = key
-                    .chars()
-                    .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                    .collect();
                 let path = dir.join(format!("systematic_{m}_{slug}.svg"));
                 let title = format!("{m} over θ_seg × θ_lat, {key}");
                 if crate::plots::heat_map(
