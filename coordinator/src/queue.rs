@@ -264,6 +264,19 @@ impl Queue {
                 Error::Transport(format!("{}: cannot open the database: {e}", path.display()))
             })?;
         sqlx::migrate!("../migrations").run(&mut conn).await?;
+        // A restart costs no attempts: a lease held when the coordinator stopped gets one
+        // full TTL from now before it can expire (its worker may still be running it and
+        // will heartbeat or complete as soon as it reaches the coordinator again).
+        let grace = sqlx::query(
+            "UPDATE jobs SET lease_expires = MAX(COALESCE(lease_expires, 0), ?) WHERE state = 'leased'",
+        )
+        .bind(now() + config.lease_ttl.as_secs_f64())
+        .execute(&mut conn)
+        .await?
+        .rows_affected();
+        if grace > 0 {
+            tracing::info!(leases = grace, "restart: held leases get one TTL of grace");
+        }
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options(path).read_only(true))

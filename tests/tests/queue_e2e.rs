@@ -582,3 +582,51 @@ async fn extend_runs_only_the_new_samples() {
     assert_eq!(a, b);
     c.shutdown().await;
 }
+
+/// Issue 15 (restarts that cost nothing): a coordinator down for longer than the lease
+/// TTL charges no attempt at startup; the still-running worker's heartbeat and
+/// completion are accepted.
+#[tokio::test]
+async fn a_coordinator_restart_costs_no_attempts() {
+    use i2s_coordinator::queue::Queue;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("restart.db");
+    let cfg = test_queue_config();
+    let q = Queue::open(&db, cfg.clone()).await.unwrap();
+    let p = i2s_coordinator::spec::prepare(
+        &grid_spec("r", "validation", 3, ""),
+        "test.toml",
+        &BTreeMap::from([("trial.bin".to_string(), b"t".to_vec())]),
+    )
+    .unwrap();
+    q.submit(p).await.unwrap();
+    q.register_worker("w", "w", 1, vec![]).await.unwrap();
+    let jobs = q.lease("w", 2).await.unwrap();
+    assert_eq!(jobs.len(), 2);
+    drop(q);
+    // Down for twice the TTL.
+    tokio::time::sleep(cfg.lease_ttl * 2).await;
+    let q = Queue::open(&db, cfg.clone()).await.unwrap();
+    assert_eq!(q.reap().await.unwrap(), 0, "the downtime expired a lease");
+    let keys: Vec<LeaseKey> = jobs.iter().map(|j| j.key).collect();
+    assert!(
+        q.heartbeat("w", keys.clone()).await.unwrap().is_empty(),
+        "leases lost"
+    );
+    let res = StoredResult {
+        metrics: BTreeMap::from([("m".to_string(), 1.0)]),
+        ..Default::default()
+    };
+    assert_eq!(
+        q.complete("w", vec![(keys[0], res)]).await.unwrap(),
+        vec![CompletionOutcome::Accepted]
+    );
+    let rows = q.export("r", false).await.unwrap();
+    assert!(
+        rows.iter().all(|r| r.failures == 0),
+        "an attempt was charged"
+    );
+    // A lease whose worker never comes back still expires, one TTL after the restart.
+    tokio::time::sleep(cfg.lease_ttl + Duration::from_millis(300)).await;
+    assert_eq!(q.reap().await.unwrap(), 1);
+}
