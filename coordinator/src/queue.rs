@@ -1168,6 +1168,9 @@ impl Writer {
     }
 
     /// Records a failed attempt of a leased job (already checked to hold `attempt`).
+    /// The stored message says which failed attempt this was, of `max_attempts`: the same
+    /// count as the `failures` column and "failed after N attempt(s)" (a release or a
+    /// lease lost to a restart is not an attempt).
     async fn record_failure(
         &mut self,
         sid: i64,
@@ -1184,6 +1187,17 @@ impl Writer {
             .await?;
         let failures = row.get::<i64, _>(0) as u64 + 1;
         let is_baseline = row.get::<i64, _>(1) != 0;
+        let error = &if permanent {
+            format!(
+                "{error}; failed attempt {failures} of {}, not retried: the failure is deterministic",
+                meta.max_attempts
+            )
+        } else {
+            format!(
+                "{error}; failed attempt {failures} of {}",
+                meta.max_attempts
+            )
+        };
         if !permanent && failures < meta.max_attempts as u64 {
             sqlx::query(
                 "UPDATE jobs SET state = 'pending', failures = ?, last_error = ?, lease_expires = NULL, not_before = ?
@@ -1253,14 +1267,7 @@ impl Writer {
             return Ok(FailOutcome::Released);
         }
         let permanent = mode == FailMode::Permanent;
-        let error = if permanent {
-            format!(
-                "{error} (worker {worker}, attempt {}; not retried: the failure is deterministic)",
-                k.attempt
-            )
-        } else {
-            format!("{error} (worker {worker}, attempt {})", k.attempt)
-        };
+        let error = format!("{error} (worker {worker})");
         self.record_failure(k.study_id, k.index, &error, t, permanent)
             .await
     }
@@ -1279,7 +1286,7 @@ impl Writer {
             let attempt = r.get::<i64, _>(2);
             let worker: Option<String> = r.get(3);
             let msg = format!(
-                "lease expired: worker {} sent no heartbeat (attempt {attempt})",
+                "lease expired: worker {} sent no heartbeat (lease {attempt})",
                 worker.unwrap_or_default()
             );
             tracing::warn!(study = sid, index = idx, "{msg}");

@@ -72,6 +72,16 @@ async fn failing_jobs_and_failed_baseline() {
     assert_eq!(r7.status, JobState::Failed);
     assert_eq!(r7.attempts, 3);
     assert!(r7.error.as_deref().unwrap().contains("synthetic failure"));
+    // One count: the message's attempt number is the failures column (issue 15).
+    assert_eq!(r7.failures, 3);
+    assert!(
+        r7.error
+            .as_deref()
+            .unwrap()
+            .contains("failed attempt 3 of 3"),
+        "{:?}",
+        r7.error
+    );
     assert_eq!(exec.executions().iter().filter(|e| e.1 == 7).count(), 3);
     let json = i2s_coordinator::export::to_json(&rows);
     assert!(json.contains("synthetic failure of job 7"));
