@@ -379,8 +379,21 @@ impl Coordinator for Service {
         let queue = self.queue.clone();
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tokio::spawn(async move {
+            // Counted while it runs; it ends with its study or as soon as its client
+            // goes away (a dropped stream closes the channel), not at its next change.
+            struct Open;
+            impl Drop for Open {
+                fn drop(&mut self) {
+                    crate::telemetry::global().watch_streams.dec();
+                }
+            }
+            crate::telemetry::global().watch_streams.inc();
+            let _open = Open;
             let mut last = None;
             loop {
+                if tx.is_closed() {
+                    return;
+                }
                 let s = match queue.status(Some(&name)).await {
                     Ok(s) => s,
                     Err(e) => {
@@ -401,7 +414,10 @@ impl Coordinator for Service {
                 if finished {
                     return;
                 }
-                tokio::time::sleep(Duration::from_millis(250)).await;
+                tokio::select! {
+                    _ = tx.closed() => return,
+                    _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+                }
             }
         });
         Ok(Response::new(Box::pin(

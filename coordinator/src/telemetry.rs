@@ -7,6 +7,7 @@ use std::sync::OnceLock;
 use prometheus_client::encoding::EncodeLabelSet;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::metrics::histogram::{exponential_buckets, Histogram};
 
 /// Label of the run-time histogram.
@@ -28,6 +29,8 @@ pub struct Telemetry {
     pub write_tx_seconds: Histogram,
     /// Run time of each accepted job, by study kind, s (as the worker measured it).
     pub job_run_seconds: Family<KindLabel, Histogram, fn() -> Histogram>,
+    /// `WatchStudy` streams open now (each ends when its study does or its client goes).
+    pub watch_streams: Gauge,
 }
 
 /// The process' telemetry.
@@ -38,5 +41,6 @@ pub fn global() -> &'static Telemetry {
         // 50 µs … ≈ 1.6 s
         write_tx_seconds: Histogram::new(exponential_buckets(5e-5, 2.0, 16)),
         job_run_seconds: Family::new_with_constructor(run_time_histogram),
+        watch_streams: Gauge::default(),
     })
 }

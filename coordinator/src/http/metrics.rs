@@ -139,6 +139,11 @@ pub(crate) async fn render(app: &super::App) -> crate::Result<String> {
         "Leases that expired without a heartbeat since this coordinator started",
         t.leases_expired.clone(),
     );
+    reg.register(
+        "watch_streams",
+        "WatchStudy streams open now",
+        t.watch_streams.clone(),
+    );
     reg.register_with_unit(
         "queue_write_transaction",
         "Duration of each queue write transaction (BEGIN IMMEDIATE … COMMIT)",
