@@ -57,6 +57,9 @@ enum Cmd {
         /// Backoff after a first failure, seconds (doubles per failure).
         #[arg(long, env = "I2S_RETRY_BASE", default_value_t = 0.5)]
         retry_base: f64,
+        /// Largest study accepted, in jobs; larger ones are refused at submission.
+        #[arg(long, env = "I2S_MAX_JOBS_PER_STUDY", default_value_t = queue::MAX_JOBS_PER_STUDY)]
+        max_jobs_per_study: u64,
         #[command(flatten)]
         http: HttpArgs,
     },
@@ -322,6 +325,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             listen,
             lease_ttl,
             retry_base,
+            max_jobs_per_study,
             http,
         } => {
             let http = http.options();
@@ -331,6 +335,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             let cfg = QueueConfig {
                 lease_ttl: Duration::from_secs_f64(lease_ttl),
                 retry_base: Duration::from_secs_f64(retry_base),
+                max_jobs_per_study,
                 ..QueueConfig::default()
             };
             let srv = server::start(&db, &listen, cfg).await?;

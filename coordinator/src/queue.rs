@@ -39,7 +39,13 @@ pub struct QueueConfig {
     pub retry_base: Duration,
     /// Upper bound of the backoff.
     pub retry_max: Duration,
+    /// Largest study accepted, in jobs (Monte Carlo N and baselines included): a larger
+    /// one is refused at submission, before anything is enumerated or stored.
+    pub max_jobs_per_study: u64,
 }
+
+/// Default of [`QueueConfig::max_jobs_per_study`].
+pub const MAX_JOBS_PER_STUDY: u64 = 1_000_000;
 
 impl Default for QueueConfig {
     fn default() -> Self {
@@ -47,6 +53,7 @@ impl Default for QueueConfig {
             lease_ttl: Duration::from_secs(30),
             retry_base: Duration::from_millis(500),
             retry_max: Duration::from_secs(60),
+            max_jobs_per_study: MAX_JOBS_PER_STUDY,
         }
     }
 }
@@ -573,6 +580,14 @@ impl Writer {
     }
 
     async fn submit(&mut self, p: PreparedStudy) -> Result<SubmitOutcome> {
+        if p.job_count > self.config.max_jobs_per_study {
+            return Err(Error::BadRequest(format!(
+                "study `{}`: {} jobs, more than this coordinator's max_jobs_per_study = {} \
+                 (`--max-jobs-per-study`, env I2S_MAX_JOBS_PER_STUDY); nothing was stored. \
+                 Split the study, or raise the limit if the machine can hold it.",
+                p.spec.name, p.job_count, self.config.max_jobs_per_study
+            )));
+        }
         let existing =
             sqlx::query("SELECT id, spec_hash, job_count, created_at FROM studies WHERE name = ?")
                 .bind(&p.spec.name)

@@ -112,6 +112,7 @@ pub fn test_queue_config() -> QueueConfig {
         lease_ttl: Duration::from_millis(1500),
         retry_base: Duration::from_millis(20),
         retry_max: Duration::from_millis(200),
+        ..QueueConfig::default()
     }
 }
 

@@ -640,3 +640,38 @@ async fn a_coordinator_restart_costs_no_attempts() {
     tokio::time::sleep(cfg.lease_ttl + Duration::from_millis(300)).await;
     assert_eq!(q.reap().await.unwrap(), 1);
 }
+
+/// Issue 15 (bounded requests): a 10⁸-sample Monte Carlo and a 10⁷-job grid are refused
+/// at submission with the limit named, before anything is enumerated; nothing is stored.
+#[tokio::test]
+async fn oversized_studies_are_refused_with_the_limit_named() {
+    let c = start_cluster(0, 1, Arc::new(TestExecutor::new())).await;
+    let q = &c.server.queue;
+    let prep = |text: &str| {
+        i2s_coordinator::spec::prepare(
+            text,
+            "big.toml",
+            &BTreeMap::from([("trial.bin".to_string(), b"t".to_vec())]),
+        )
+        .unwrap()
+    };
+    let mc = prep(&monte_carlo_spec("huge-mc", 100_000_000, ""));
+    let grid = prep(
+        "name = \"huge-grid\"\nseed = 1\nkind = \"systematic\"\ntrials = [\"trial.bin\"]\n\
+         [[grid.axis]]\nname = \"segment\"\nvalues = [\"thigh\"]\n\
+         [[grid.axis]]\nname = \"config\"\nvalues = [\"anterior\"]\n\
+         [[grid.axis]]\nname = \"theta_seg_deg\"\nmin = 0\nmax = 3999\nstep = 1\n\
+         [[grid.axis]]\nname = \"theta_lat_deg\"\nmin = 0\nmax = 2499\nstep = 1\n",
+    );
+    assert_eq!(grid.job_count, 10_000_001);
+    for p in [mc, grid] {
+        let name = p.spec.name.clone();
+        let e = q.submit(p).await.unwrap_err().to_string();
+        assert!(
+            e.contains(&name) && e.contains("max_jobs_per_study = 1000000"),
+            "{e}"
+        );
+    }
+    assert!(q.status(None).await.unwrap().is_empty(), "nothing stored");
+    c.shutdown().await;
+}
