@@ -373,7 +373,7 @@ fn real_trial_clean_frames_need_the_whole_sole_on_the_plate() {
 const THESIS_R: [f64; 6] = [0.95, 0.74, 0.99, 0.73, 0.97, 0.78];
 const THESIS_ER: [f64; 6] = [0.07, 0.27, 0.05, 0.22, 0.06, 0.18];
 /// Reached on the bundled trial by all four variants (minimum r, maximum e_R, with a
-/// margin of ≈ 0.01–0.03), over the 117 clean frames (whole stances on plates 1 and 2;
+/// margin of ≈ 0.01–0.03), over the 114 clean frames (whole stances on plates 1 and 2;
 /// the other foot neither on the floor off the plates — contact model or the file's
 /// gait events — nor merely swinging over them; the sole inside the plate with a 1 cm
 /// margin, [`crate::measured`]), arms moved by their markers, the recorded body mass.
