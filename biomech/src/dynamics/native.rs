@@ -290,6 +290,17 @@ impl NativeSolver {
         self.nm_ub + self.nm
     }
 
+    /// Contact `c`'s rays: its cap `1 − n ≥ 0` (with `contact_ub`), and the first of its
+    /// four pyramid rays.
+    fn contact_rays(&self, c: usize) -> (Option<usize>, usize) {
+        let b0 = self.contact_rays0() + self.lp_per_contact * c;
+        if self.contact_ub {
+            (Some(b0), b0 + 1)
+        } else {
+            (None, b0)
+        }
+    }
+
     fn setup(&mut self, pr: &FrameProblem) -> Result<(), NativeFailure> {
         let nq = pr.d.len();
         let nm = pr.f0.len();
@@ -498,16 +509,13 @@ impl NativeSolver {
             }
         }
         let mu = self.mu;
-        let base0 = self.contact_rays0();
-        let ub = usize::from(self.contact_ub);
         for c in 0..self.nc {
             let j = self.contact0 + 3 * c;
             let (n, x, y) = (v[j], v[j + 1], v[j + 2]);
-            let b0 = base0 + self.lp_per_contact * c;
-            if self.contact_ub {
-                sl[b0] = c1 - n;
+            let (cap, f) = self.contact_rays(c);
+            if let Some(cap) = cap {
+                sl[cap] = c1 - n;
             }
-            let f = b0 + ub;
             if self.pyramid {
                 sl[f] = mu * n - x;
                 sl[f + 1] = mu * n + x;
@@ -529,13 +537,10 @@ impl NativeSolver {
             *o = -vl[lo] + hi.map_or(0.0, |hi| vl[hi]);
         }
         let mu = self.mu;
-        let base0 = self.contact_rays0();
-        let ub = usize::from(self.contact_ub);
         for c in 0..self.nc {
             let j = self.contact0 + 3 * c;
-            let b0 = base0 + self.lp_per_contact * c;
-            out[j] = if self.contact_ub { vl[b0] } else { 0.0 };
-            let f = b0 + ub;
+            let (cap, f) = self.contact_rays(c);
+            out[j] = cap.map_or(0.0, |cap| vl[cap]);
             if self.pyramid {
                 out[j] -= mu * (vl[f] + vl[f + 1] + vl[f + 2] + vl[f + 3]);
                 out[j + 1] = vl[f] - vl[f + 1];
@@ -647,8 +652,6 @@ impl NativeSolver {
     /// Form `H_k⁻¹` per group and factor `S = A H_k⁻¹ Aᵀ` (Cholesky in place).
     fn factor(&mut self, hess_identity: bool) -> Result<(), NativeFailure> {
         let mu = self.mu;
-        let base0 = self.contact_rays0();
-        let ub = usize::from(self.contact_ub);
         let nq = self.nq;
         self.schur.iter_mut().for_each(|v| *v = 0.0);
         for gi in 0..self.groups.len() {
@@ -670,12 +673,11 @@ impl NativeSolver {
                 m[0] = h(j);
                 m[4] = h(j + 1);
                 m[8] = h(j + 2);
-                let b0 = base0 + self.lp_per_contact * c;
+                let (cap, f) = self.contact_rays(c);
                 let d = |i: usize| 1.0 / (self.wl[i] * self.wl[i]);
-                if self.contact_ub {
-                    m[0] += d(b0);
+                if let Some(cap) = cap {
+                    m[0] += d(cap);
                 }
-                let f = b0 + ub;
                 if self.pyramid {
                     // rows (−μ, ±1, 0) and (−μ, 0, ±1)
                     let (dx, dxm, dy, dym) = (d(f), d(f + 1), d(f + 2), d(f + 3));

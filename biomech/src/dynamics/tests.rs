@@ -380,8 +380,8 @@ const THESIS_ER: [f64; 6] = [0.07, 0.27, 0.05, 0.22, 0.06, 0.18];
 /// Below the thesis: Fx (r .95–.96, e_R .09–.10), Fz (r .97, e_R .06), Mx (r .57–.59,
 /// e_R .26–.27), My (r .93, e_R .12), Mz (r .81–.83, e_R .42–.48); Fy is met (e_R
 /// .15–.16 with the contact defaults of issue 13, .14–.15 before).
-const REACHED_R: [f64; 6] = [0.93, 0.76, 0.96, 0.55, 0.91, 0.77];
-const REACHED_ER: [f64; 6] = [0.125, 0.175, 0.07, 0.28, 0.135, 0.52];
+const REACHED_R: [f64; 6] = [0.93, 0.76, 0.965, 0.55, 0.91, 0.77];
+const REACHED_ER: [f64; 6] = [0.125, 0.17, 0.068, 0.275, 0.135, 0.52];
 
 #[test]
 fn real_trial_grf_validation_all_variants() {
@@ -824,7 +824,8 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
                 row
             })
             .collect();
-    let fz_r = |d: &DynamicsResult| -> f64 {
+    // r of the right foot's Fz over the stance, disturbed against undisturbed.
+    let fz_r = |base: &DynamicsResult, d: &DynamicsResult| -> f64 {
         let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
             .map(|k| {
                 (
@@ -835,23 +836,12 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
             .unzip();
         crate::numeric::stats::pearson(&a, &b)
     };
-    let d = solve(&q, &s);
-    let r_new = fz_r(&d);
+    let r_new = fz_r(&base, &solve(&q, &s));
     let mut old = s;
     old.contact.height_window_m = [-0.10, 0.03];
     old.contact.velocity_limit = 0.5;
     old.contact.transition_ratios = [0.5, 0.5];
-    let base_old = solve(r.q, &old);
-    let d_old = solve(&q, &old);
-    let (a, b): (Vec<f64>, Vec<f64>) = (start..end)
-        .map(|k| {
-            (
-                base_old.frames[k].feet[0].force[2],
-                d_old.frames[k].feet[0].force[2],
-            )
-        })
-        .unzip();
-    let r_old = crate::numeric::stats::pearson(&a, &b);
+    let r_old = fz_r(&solve(r.q, &old), &solve(&q, &old));
     eprintln!(
         "right stance frames {start}..{end}: r(Fz) {r_new:.3} (thesis' printed window: {r_old:.3})"
     );
