@@ -693,45 +693,18 @@ impl Writer {
     }
 
     async fn extend(&mut self, name: &str, n_new: u64) -> Result<ExtendOutcome> {
-        let row = sqlx::query("SELECT id, kind, spec_json, job_count FROM studies WHERE name = ?")
+        let row = sqlx::query("SELECT id, spec_json, job_count FROM studies WHERE name = ?")
             .bind(name)
             .fetch_optional(&mut self.conn)
             .await?
             .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
         let id: i64 = row.get(0);
-        let kind: String = row.get(1);
-        let spec_json: String = row.get(2);
-        let job_count = row.get::<i64, _>(3) as u64;
-        let mut v: Value = serde_json::from_str(&spec_json)
-            .map_err(|e| Error::BadRequest(format!("study `{name}`: stored spec: {e}")))?;
-        let old_n = v
-            .get("monte_carlo")
-            .and_then(|m| m.get("n"))
-            .and_then(Value::as_u64)
-            .ok_or_else(|| {
-                Error::BadRequest(format!(
-                    "study `{name}` is a `{kind}` study: only a Monte Carlo study (`[monte_carlo] n`) can be extended"
-                ))
-            })?;
-        if n_new <= old_n {
-            return Err(Error::BadRequest(format!(
-                "study `{name}`: --n {n_new} must exceed the stored monte_carlo.n = {old_n}; nothing was changed"
-            )));
-        }
-        v["monte_carlo"]["n"] = Value::from(n_new);
-        // The enumeration reads the sample space, seed and kind; the inputs only by count.
-        let mut sv = v.clone();
-        for key in ["trials", "model_files"] {
-            if let Some(a) = sv.get_mut(key).and_then(Value::as_array_mut) {
-                for x in a.iter_mut() {
-                    let n = x.get("name").cloned().unwrap_or(Value::from("input"));
-                    *x = n;
-                }
-            }
-        }
-        let spec: i2s_study::schema::StudySpec = serde_json::from_value(sv)
-            .map_err(|e| Error::BadRequest(format!("study `{name}`: stored spec: {e}")))?;
-        let new: Vec<_> = enumerate(&spec)
+        let spec_json: String = row.get(1);
+        let job_count = row.get::<i64, _>(2) as u64;
+        let ext = crate::spec::extend_monte_carlo(&spec_json, name, n_new)?;
+        let (old_n, hash) = (ext.old_n, ext.hash);
+        let new: Vec<_> = ext
+            .jobs
             .into_iter()
             .filter(|j| j.index >= job_count)
             .collect();
@@ -757,14 +730,12 @@ impl Writer {
         .bind(id)
         .execute(&mut self.conn)
         .await?;
-        let canonical = crate::spec::canonical_json(&v);
-        let hash = i2s_study::spec::sha256_hex(canonical.as_bytes());
         sqlx::query(
             "UPDATE studies SET spec_hash = ?, spec_json = ?, job_count = ?, state = 'active', finished_at = NULL,
                  spec_toml = spec_toml || ? WHERE id = ?",
         )
         .bind(&hash)
-        .bind(&canonical)
+        .bind(crate::spec::canonical_json(&ext.normalized))
         .bind((job_count + new.len() as u64) as i64)
         .bind(format!("\n# coordinator extend: monte_carlo.n = {n_new} (was {old_n})\n"))
         .bind(id)
@@ -798,10 +769,9 @@ impl Writer {
             Some(r) => r.clone(),
             None => {
                 let m = self.meta(sid).await?;
-                let r = serde_json::from_str::<Value>(&m.spec_json)
+                let r = serde_json::from_str::<i2s_study::schema::StoredSpec>(&m.spec_json)
                     .ok()
-                    .and_then(|v| v.get("monte_carlo")?.get("stop_when").cloned())
-                    .and_then(|v| serde_json::from_value::<i2s_study::schema::StopWhen>(v).ok());
+                    .and_then(|s| s.monte_carlo?.stop_when);
                 self.stop_rules.insert(sid, r.clone());
                 r
             }

@@ -309,8 +309,7 @@ pub fn prepare(
     if let Some(sha) = marker_set_sha {
         normalized["pipeline"]["marker_set"] = Value::String(format!("file:{sha}"));
     }
-    let canonical = canonical_json(&normalized);
-    let hash = sha256_hex(canonical.as_bytes());
+    let hash = spec_hash(&normalized);
     let job_count = job_count(&spec);
     Ok(PreparedStudy {
         spec,
@@ -401,6 +400,67 @@ pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
 }
 
 /// JSON with object keys sorted (serde_json's default map is ordered by key).
+/// A study's identity: the SHA-256 of its normalized spec's canonical JSON.
+pub fn spec_hash(normalized: &Value) -> String {
+    sha256_hex(canonical_json(normalized).as_bytes())
+}
+
+/// A stored Monte Carlo spec with `[monte_carlo] n` raised ([`extend_monte_carlo`]).
+pub struct ExtendedSpec {
+    /// The stored spec with the new n, as [`prepare`] would normalize its file.
+    pub normalized: Value,
+    pub hash: String,
+    pub old_n: u64,
+    /// Every job of the extended study (the caller keeps those it has not stored).
+    pub jobs: Vec<JobDef>,
+}
+
+/// Raises N of the stored Monte Carlo spec `spec_json` (study `name`) to `n`. Samples are
+/// per index, so the first jobs equal the stored ones; the hash is the one [`prepare`]
+/// gives the study file with `n` set to the new value.
+pub fn extend_monte_carlo(spec_json: &str, name: &str, n: u64) -> Result<ExtendedSpec> {
+    let mut stored: StoredSpec = serde_json::from_str(spec_json)
+        .map_err(|e| Error::Spec(format!("study `{name}`: stored spec: {e}")))?;
+    let Some(mc) = stored.monte_carlo.as_mut() else {
+        return Err(Error::Spec(format!(
+            "study `{name}` is a `{}` study: only a Monte Carlo study (`[monte_carlo] n`) can be extended",
+            stored.kind
+        )));
+    };
+    let old_n = mc.n;
+    if n <= old_n {
+        return Err(Error::Spec(format!(
+            "study `{name}`: --n {n} must exceed the stored monte_carlo.n = {old_n}; nothing was changed"
+        )));
+    }
+    mc.n = n;
+    let normalized =
+        serde_json::to_value(&stored).map_err(|e| Error::Spec(format!("study `{name}`: {e}")))?;
+    // The enumeration reads the kind, seed and sample space; the inputs only by name.
+    let names =
+        |v: &[crate::schema::StoredInput]| v.iter().map(|i| i.name.clone().into()).collect();
+    let spec = StudySpec {
+        name: stored.name.clone(),
+        seed: stored.seed,
+        kind: stored.kind.clone(),
+        trials: names(&stored.trials),
+        model_files: names(&stored.model_files),
+        priority: stored.priority,
+        max_attempts: stored.max_attempts,
+        subject: stored.subject.clone(),
+        grid: stored.grid.clone(),
+        monte_carlo: stored.monte_carlo.clone(),
+        pipeline: serde_json::from_value(Value::Object(stored.pipeline.clone()))
+            .map_err(|e| Error::Spec(format!("study `{name}`: stored [pipeline]: {e}")))?,
+    };
+    Ok(ExtendedSpec {
+        hash: spec_hash(&normalized),
+        normalized,
+        old_n,
+        jobs: enumerate(&spec),
+    })
+}
+
 pub fn canonical_json(v: &Value) -> String {
     // serde_json::Map is a BTreeMap without the preserve_order feature.
     serde_json::to_string(v).expect("JSON values serialize")
