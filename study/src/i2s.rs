@@ -404,7 +404,7 @@ fn activation_metrics(
 /// them, r(|θ_seg|, e_R) and r(|θ_lat|, e_R) per component (tables 4.7/4.8).
 pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
     use crate::job::JobState;
-    use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary};
+    use i2s_biomech::numeric::stats::{bootstrap_ci, summary};
     use std::fmt::Write as _;
     let samples: Vec<&crate::job::ExportRow> = rows
         .iter()
@@ -505,29 +505,18 @@ pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
             let _ = writeln!(s, "{:<12}{}", format!("{prefix} CI95 x̄"), ci.join(""));
         }
         for (axis, label) in [("theta_seg_deg", "|θ_seg|"), ("theta_lat_deg", "|θ_lat|")] {
-            let pairs: Vec<(f64, Vec<Option<f64>>)> = rs
+            let thetas: Vec<f64> = rs
                 .iter()
-                .filter_map(|r| {
-                    r.params.get(axis).and_then(|v| v.as_f64()).map(|t| {
-                        (
-                            t.abs(),
-                            (0..6)
-                                .map(|c| metric(r, &metrics::name("eR", c, "")))
-                                .collect(),
-                        )
-                    })
-                })
+                .filter_map(|r| r.params.get(axis)?.as_f64())
+                .map(f64::abs)
                 .collect();
-            if pairs.len() < 3 || pairs.iter().all(|(t, _)| *t == pairs[0].0) {
+            if thetas.len() < 3 || thetas.iter().all(|t| *t == thetas[0]) {
                 continue;
             }
             let row: String = (0..6)
                 .map(|c| {
-                    let (x, y): (Vec<f64>, Vec<f64>) = pairs
-                        .iter()
-                        .filter_map(|(t, m)| m[c].map(|v| (*t, v)))
-                        .unzip();
-                    format!("{:>9.3}", pearson(&x, &y))
+                    let r = crate::report::r_abs_param(rs, axis, &metrics::name("eR", c, ""));
+                    format!("{r:>9.3}")
                 })
                 .collect();
             let _ = writeln!(s, "{:<12}{row}", format!("r({label},eR)"));

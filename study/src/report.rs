@@ -80,6 +80,19 @@ pub fn cell(v: Option<f64>) -> String {
 
 use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary};
 
+/// Pearson r between `|param|` and `metric` over the rows that have both (finite).
+pub fn r_abs_param(rows: &[&ExportRow], param: &str, metric: &str) -> f64 {
+    let (a, b): (Vec<f64>, Vec<f64>) = rows
+        .iter()
+        .filter_map(|r| {
+            let th = r.params.get(param)?.as_f64()?.abs();
+            let m = r.metrics.get(metric).copied().flatten()?;
+            m.is_finite().then_some((th, m))
+        })
+        .unzip();
+    pearson(&a, &b)
+}
+
 /// Statistics of every metric over the done sample jobs.
 pub fn sample_stats(rows: &[ExportRow]) -> String {
     let samples: Vec<&ExportRow> = rows
@@ -142,22 +155,8 @@ pub fn sample_stats(rows: &[ExportRow]) -> String {
         );
         for k in metrics.keys().filter(|k| keep(k)) {
             let mut line = format!("{k:<16}");
-            for (p, pv) in &params {
-                let pairs: Vec<(f64, f64)> = samples
-                    .iter()
-                    .zip(pv)
-                    .filter_map(|(r, x)| {
-                        r.metrics
-                            .get(*k)
-                            .copied()
-                            .flatten()
-                            .filter(|v| v.is_finite())
-                            .map(|v| (*x, v))
-                    })
-                    .collect();
-                let (a, b): (Vec<f64>, Vec<f64>) = pairs.into_iter().unzip();
-                let _ = p;
-                line.push_str(&format!("{:>12.3}", pearson(&a, &b)));
+            for (p, _) in &params {
+                line.push_str(&format!("{:>12.3}", r_abs_param(&samples, p, k)));
             }
             let _ = writeln!(s, "{line}");
         }

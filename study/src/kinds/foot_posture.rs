@@ -157,7 +157,7 @@ const THESIS_4_4: [[f64; 2]; 2] = [[0.82, 0.27], [0.23, 0.69]];
 /// Tables 4.2–4.4 beside the thesis' numbers and the residual-actuator count, one block
 /// per combination of the parameters other than the two offsets (e.g. per trial).
 fn thesis_tables(rows: &[ExportRow]) -> String {
-    use i2s_biomech::numeric::stats::{pearson, summary};
+    use i2s_biomech::numeric::stats::summary;
     use std::fmt::Write;
     let metric = |r: &ExportRow, k: &str| r.metrics.get(k).copied().flatten();
     let samples: Vec<&ExportRow> = rows
@@ -169,12 +169,14 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
         })
         .collect();
     let mut s = String::new();
-    let comps = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"];
     let head = |s: &mut String, title: &str| {
         let _ = writeln!(
             s,
             "{title:<28}{}",
-            comps.iter().map(|c| format!("{c:>9}")).collect::<String>()
+            metrics::COMPONENTS
+                .iter()
+                .map(|c| format!("{c:>9}"))
+                .collect::<String>()
         );
     };
     let line = |s: &mut String, label: &str, v: [f64; 6]| {
@@ -186,17 +188,7 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
     };
     for (key, group) in report::group_by_params_except(&samples, &OFFSET_AXES) {
         let col = |k: &str| -> Vec<f64> { group.iter().filter_map(|r| metric(r, k)).collect() };
-        // r(|θ|, metric) over the jobs that have the metric.
-        let r_with = |p: &str, k: &str| {
-            let (a, b): (Vec<f64>, Vec<f64>) = group
-                .iter()
-                .filter_map(|r| {
-                    let th = r.params.get(p).and_then(Value::as_f64)?.abs();
-                    metric(r, k).filter(|v| v.is_finite()).map(|v| (th, v))
-                })
-                .unzip();
-            pearson(&a, &b)
-        };
+        let r_with = |p: &str, k: &str| report::r_abs_param(&group, p, k);
         let title = if key.is_empty() {
             String::new()
         } else {
