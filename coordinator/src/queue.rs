@@ -811,7 +811,8 @@ impl Writer {
             return Ok(());
         };
         let why = format!(
-            "stop_when: the 95 % CI of the mean {} over {} samples is ±{half:.4} ≤ ±{}",
+            "{} the 95 % CI of the mean {} over {} samples is ±{half:.4} ≤ ±{}",
+            i2s_study::schema::STOP_WHEN_REASON,
             rule.metric,
             values.len(),
             rule.ci_half_width

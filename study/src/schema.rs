@@ -96,6 +96,10 @@ fn default_min_samples() -> u64 {
     20
 }
 
+/// How the message of a sample cancelled by `stop_when` begins (the queue writes it, the
+/// report recognises it).
+pub const STOP_WHEN_REASON: &str = "stop_when:";
+
 /// Bootstrap resamples of the `stop_when` CI (the report uses the same).
 pub const STOP_WHEN_RESAMPLES: usize = 1000;
 /// Seed of the `stop_when` bootstrap (the report uses the same).

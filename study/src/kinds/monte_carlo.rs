@@ -126,7 +126,7 @@ impl Kind for MonteCarlo {
                 r.status == crate::job::JobState::Cancelled
                     && r.error
                         .as_deref()
-                        .is_some_and(|e| e.starts_with("stop_when"))
+                        .is_some_and(|e| e.starts_with(crate::schema::STOP_WHEN_REASON))
             })
             .collect();
         if let Some(first) = stopped.first() {
