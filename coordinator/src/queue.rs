@@ -792,7 +792,8 @@ impl Writer {
         }
         self.stop_checked.insert(sid, done);
         let rows = sqlx::query(
-            "SELECT metrics FROM jobs WHERE study_id = ? AND state = 'done' AND baseline = 0",
+            "SELECT metrics FROM jobs WHERE study_id = ? AND state = 'done' AND baseline = 0
+             ORDER BY idx",
         )
         .bind(sid)
         .fetch_all(&mut self.conn)

@@ -539,9 +539,33 @@ async fn stop_when_ends_a_monte_carlo_study_early() {
     assert!(cancelled
         .iter()
         .all(|r| r.error.as_deref().unwrap_or("").contains("stop_when")));
+    // The decision's own numbers, as the reason states them: "... over N samples is ±H".
+    let why = cancelled[0].error.as_deref().unwrap();
+    let stated_n: usize = why
+        .split(" over ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no sample count in {why:?}"));
+    let stated_half: f64 = why
+        .split('±')
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no half-width in {why:?}"));
+    assert!(stated_half <= 0.04, "{why}");
+    // Jobs already leased when the study stopped still finish (4 worker slots, each
+    // with at most one job in hand and one prefetched), and are kept.
+    assert!(
+        (stated_n..=stated_n + 16).contains(&done.len()),
+        "{} done, {stated_n} at the decision",
+        done.len()
+    );
+    // The final set's CI: a few more samples move a bootstrap half-width of 0.04 by
+    // its sampling noise (sd of a sample sd of U(0, 1) at n = 200: 3 %), so 20 %.
     let (lo, hi) = i2s_biomech::numeric::stats::bootstrap_ci(&done, 1000, 7);
     assert!(
-        0.5 * (hi - lo) <= 0.044,
+        0.5 * (hi - lo) <= 0.048,
         "CI half-width {}",
         0.5 * (hi - lo)
     );
