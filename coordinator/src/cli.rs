@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use i2s_proto as pb;
 use i2s_proto::coordinator_client::CoordinatorClient;
+use i2s_worker::auth::{Client, ClientAuth};
 use i2s_worker::client::WorkerConfig;
 use i2s_worker::executor::Executor;
 
@@ -171,7 +172,21 @@ pub async fn run_with_http(
     {
         eprintln!("{note}");
     }
-    let srv = server::start(&opts.db, &opts.listen, opts.queue.clone()).await?;
+    // Local workers only, on loopback, with tokens made for this run.
+    let (tokens, worker_token, _client_token) = crate::auth::Tokens::generate();
+    let srv = server::start_with(
+        &opts.db,
+        &opts.listen,
+        opts.queue.clone(),
+        server::ServeOptions {
+            security: crate::auth::Security {
+                tokens: Some(tokens),
+                ..Default::default()
+            },
+            health_listen: None,
+        },
+    )
+    .await?;
     let dashboard = match &http {
         Some(h) => {
             let d = crate::http::start(srv.queue.clone(), h).await?;
@@ -205,6 +220,7 @@ pub async fn run_with_http(
         let mut cfg = WorkerConfig::new(srv.url(), 1);
         cfg.name = format!("local-{i}");
         cfg.cache_dir = cache.clone();
+        cfg.auth.token = Some(worker_token.clone());
         let ex = executor.clone();
         let mut rx = stop_rx.clone();
         handles.push(tokio::spawn(async move {
@@ -295,16 +311,38 @@ pub async fn run_with_http(
     })
 }
 
-/// Connects a CLI client to a coordinator.
-pub async fn client(url: &str) -> Result<CoordinatorClient<tonic::transport::Channel>> {
-    let ch = tonic::transport::Endpoint::from_shared(url.to_string())
-        .map_err(|e| Error::BadRequest(format!("bad coordinator URL {url:?}: {e}")))?
+/// Connects a CLI client to a coordinator, with the token and TLS settings of the
+/// environment (`I2S_TOKEN_FILE` or `I2S_TOKEN`, `I2S_TLS_CA`, ...; see
+/// [`ClientAuth::from_env`]).
+pub async fn client(url: &str) -> Result<Client> {
+    let auth = ClientAuth::from_env().map_err(worker_err)?;
+    client_with(url, &auth).await
+}
+
+/// Connects a CLI client to a coordinator with explicit token and TLS settings.
+pub async fn client_with(url: &str, auth: &ClientAuth) -> Result<Client> {
+    let ch = auth
+        .endpoint(url)
+        .map_err(worker_err)?
         .connect()
         .await
         .map_err(|e| Error::Transport(format!("cannot reach coordinator at {url}: {e}")))?;
-    Ok(CoordinatorClient::new(ch)
-        .max_decoding_message_size(server::MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(server::MAX_MESSAGE_BYTES))
+    Ok(
+        CoordinatorClient::with_interceptor(ch, auth.interceptor().map_err(worker_err)?)
+            .max_decoding_message_size(server::MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(server::MAX_MESSAGE_BYTES),
+    )
+}
+
+fn worker_err(e: i2s_worker::Error) -> Error {
+    match e {
+        i2s_worker::Error::Io { path, source } => Error::Io {
+            path: path.display().to_string(),
+            source,
+        },
+        i2s_worker::Error::Input(m) => Error::BadRequest(m),
+        i2s_worker::Error::Rpc(m) => Error::Transport(m),
+    }
 }
 
 fn status_err(s: tonic::Status) -> Error {

@@ -21,6 +21,15 @@ pub enum Error {
     /// A request is malformed (missing field, bad value).
     #[error("{0}")]
     BadRequest(String),
+    /// The caller presented no valid token.
+    #[error("{0}")]
+    Unauthenticated(String),
+    /// The caller may not do this: a token of the other role, or a lease that is not its.
+    #[error("{0}")]
+    PermissionDenied(String),
+    /// A request exceeds a configured limit; the message names the limit and its setting.
+    #[error("{0}")]
+    Limit(String),
     /// SQLite failed.
     #[error("database: {0}")]
     Db(#[from] sqlx::Error),
@@ -67,6 +76,9 @@ impl From<Error> for tonic::Status {
         match e {
             Error::Spec(_) | Error::BadRequest(_) => tonic::Status::invalid_argument(msg),
             Error::Conflict(_) => tonic::Status::already_exists(msg),
+            Error::Unauthenticated(_) => tonic::Status::unauthenticated(msg),
+            Error::PermissionDenied(_) => tonic::Status::permission_denied(msg),
+            Error::Limit(_) => tonic::Status::resource_exhausted(msg),
             Error::NotFound(_) => tonic::Status::not_found(msg),
             Error::Protocol(_) => tonic::Status::failed_precondition(msg),
             Error::ShuttingDown => tonic::Status::unavailable(msg),

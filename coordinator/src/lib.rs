@@ -3,12 +3,14 @@
 //! reports and plots come from the `i2s-study` crate (re-exported as [`spec`],
 //! [`report`] and [`plots`]); this crate never reaches into the numerics.
 
+pub mod auth;
 pub mod bench;
 pub mod cli;
 pub mod error;
 pub mod export;
 pub mod http;
 mod human;
+pub mod limits;
 pub mod queue;
 pub mod server;
 pub mod telemetry;

@@ -7,9 +7,12 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use i2s_coordinator::auth::{Security, ServerTls, Tokens};
 use i2s_coordinator::cli::{self, RunOptions, Source};
 use i2s_coordinator::http::HttpOptions;
+use i2s_coordinator::limits::Limits;
 use i2s_coordinator::queue::{self, JobState, QueueConfig};
+use i2s_coordinator::server::ServeOptions;
 use i2s_coordinator::{bench, export, kinds, server};
 use i2s_worker::executor::PipelineExecutor;
 
@@ -60,6 +63,14 @@ enum Cmd {
         /// Largest study accepted, in jobs; larger ones are refused at submission.
         #[arg(long, env = "I2S_MAX_JOBS_PER_STUDY", default_value_t = queue::MAX_JOBS_PER_STUDY)]
         max_jobs_per_study: u64,
+        /// Also serve the gRPC health service alone, in plaintext, on this address (for
+        /// probes that cannot speak TLS).
+        #[arg(long, env = "I2S_HEALTH_LISTEN")]
+        health_listen: Option<String>,
+        #[command(flatten)]
+        security: SecurityArgs,
+        #[command(flatten)]
+        limits: LimitArgs,
         #[command(flatten)]
         http: HttpArgs,
     },
@@ -221,6 +232,109 @@ fn default_threads() -> usize {
         .unwrap_or(1)
 }
 
+/// Who may call the coordinator (see `i2s_coordinator::auth`).
+#[derive(clap::Args, Debug)]
+struct SecurityArgs {
+    /// Tokens file: lines `worker TOKEN` / `client TOKEN`. Without it, any caller may
+    /// call anything (allowed on loopback only, or with --insecure).
+    #[arg(long, env = "I2S_TOKEN_FILE")]
+    token_file: Option<PathBuf>,
+    /// Server certificate (PEM) for TLS.
+    #[arg(long, env = "I2S_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// Private key (PEM) of --tls-cert.
+    #[arg(long, env = "I2S_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// CA (PEM) whose client certificates every caller must present (mTLS).
+    #[arg(long, env = "I2S_CLIENT_CA", requires = "tls_cert")]
+    client_ca: Option<PathBuf>,
+}
+
+/// Request limits (see `i2s_coordinator::limits`); the defaults are far above any real
+/// study's needs.
+#[derive(clap::Args, Debug)]
+struct LimitArgs {
+    /// Largest gRPC message either way, bytes.
+    #[arg(long, env = "I2S_MAX_MESSAGE_BYTES", default_value_t = Limits::default().max_message_bytes)]
+    max_message_bytes: usize,
+    /// Trials one study may name.
+    #[arg(long, env = "I2S_MAX_TRIALS_PER_STUDY", default_value_t = Limits::default().max_trials_per_study)]
+    max_trials_per_study: usize,
+    /// Largest single study input (trial, model, marker set), bytes.
+    #[arg(long, env = "I2S_MAX_INPUT_BYTES", default_value_t = Limits::default().max_input_bytes)]
+    max_input_bytes: u64,
+    /// Metrics one job result may carry.
+    #[arg(long, env = "I2S_MAX_METRICS_PER_JOB", default_value_t = Limits::default().max_metrics_per_job)]
+    max_metrics_per_job: usize,
+    /// Longest metric name, bytes.
+    #[arg(long, env = "I2S_MAX_METRIC_NAME_BYTES", default_value_t = Limits::default().max_metric_name_bytes)]
+    max_metric_name_bytes: usize,
+    /// Largest job artifact, bytes.
+    #[arg(long, env = "I2S_MAX_ARTIFACT_BYTES", default_value_t = Limits::default().max_artifact_bytes)]
+    max_artifact_bytes: usize,
+    /// Longest worker name, bytes (letters, digits, `.`, `_`, `-`).
+    #[arg(long, env = "I2S_MAX_WORKER_NAME_BYTES", default_value_t = Limits::default().max_worker_name_bytes)]
+    max_worker_name_bytes: usize,
+}
+
+impl LimitArgs {
+    fn limits(self) -> Limits {
+        Limits {
+            max_message_bytes: self.max_message_bytes,
+            max_trials_per_study: self.max_trials_per_study,
+            max_input_bytes: self.max_input_bytes,
+            max_metrics_per_job: self.max_metrics_per_job,
+            max_metric_name_bytes: self.max_metric_name_bytes,
+            max_artifact_bytes: self.max_artifact_bytes,
+            max_worker_name_bytes: self.max_worker_name_bytes,
+            ..Limits::default()
+        }
+    }
+}
+
+impl SecurityArgs {
+    fn security(self, insecure: bool) -> anyhow::Result<Security> {
+        Ok(Security {
+            tokens: match &self.token_file {
+                Some(f) => Some(Tokens::load(f)?),
+                None => None,
+            },
+            tls: match (self.tls_cert, self.tls_key) {
+                (Some(cert), Some(key)) => Some(ServerTls {
+                    cert,
+                    key,
+                    client_ca: self.client_ca,
+                }),
+                _ => None,
+            },
+            insecure,
+        })
+    }
+}
+
+/// Resolves on Ctrl-C or SIGTERM (what `docker stop` and the kubelet send).
+async fn stop_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = ctrl_c => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = ctrl_c.await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+}
+
 /// The dashboard's flags, shared by `run` and `serve`.
 #[derive(clap::Args, Debug)]
 struct HttpArgs {
@@ -228,9 +342,10 @@ struct HttpArgs {
     /// 127.0.0.1:8080. Only loopback addresses unless --insecure.
     #[arg(long, env = "I2S_HTTP")]
     http: Option<String>,
-    /// Serve --http on a non-loopback address: the dashboard has no authentication
-    /// and no TLS.
-    #[arg(long, requires = "http")]
+    /// Serve on a non-loopback address without protection: the dashboard (--http),
+    /// which has no authentication and no TLS, and with `serve` the gRPC port without
+    /// TLS or tokens.
+    #[arg(long)]
     insecure: bool,
     /// Offer the dashboard's one write, cancelling a study (POST, confirmed).
     #[arg(long, requires = "http")]
@@ -326,8 +441,12 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             lease_ttl,
             retry_base,
             max_jobs_per_study,
+            health_listen,
+            security,
+            limits,
             http,
         } => {
+            let security = security.security(http.insecure)?;
             let http = http.options();
             if let Some(h) = &http {
                 i2s_coordinator::http::check_listen(&h.listen, h.insecure).await?;
@@ -336,9 +455,19 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 lease_ttl: Duration::from_secs_f64(lease_ttl),
                 retry_base: Duration::from_secs_f64(retry_base),
                 max_jobs_per_study,
+                limits: limits.limits(),
                 ..QueueConfig::default()
             };
-            let srv = server::start(&db, &listen, cfg).await?;
+            let srv = server::start_with(
+                &db,
+                &listen,
+                cfg,
+                ServeOptions {
+                    security,
+                    health_listen,
+                },
+            )
+            .await?;
             println!("serving on {} (database {})", srv.url(), db.display());
             let dashboard = match &http {
                 Some(h) => {
@@ -348,7 +477,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 }
                 None => None,
             };
-            tokio::signal::ctrl_c().await?;
+            stop_signal().await;
             if let Some(d) = dashboard {
                 d.stop().await;
             }

@@ -42,6 +42,8 @@ pub struct QueueConfig {
     /// Largest study accepted, in jobs (Monte Carlo N and baselines included): a larger
     /// one is refused at submission, before anything is enumerated or stored.
     pub max_jobs_per_study: u64,
+    /// What one request may carry (metrics, artifacts, names, inputs).
+    pub limits: crate::limits::Limits,
 }
 
 /// Default of [`QueueConfig::max_jobs_per_study`].
@@ -54,6 +56,7 @@ impl Default for QueueConfig {
             retry_base: Duration::from_millis(500),
             retry_max: Duration::from_secs(60),
             max_jobs_per_study: MAX_JOBS_PER_STUDY,
+            limits: crate::limits::Limits::default(),
         }
     }
 }
@@ -66,12 +69,27 @@ pub fn now() -> f64 {
         .unwrap_or(0.0)
 }
 
-/// Identifies one lease of one job.
+/// Identifies one lease of one job: the job, its attempt (the fencing token) and the
+/// lease's random secret, which only the holder was told.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct LeaseKey {
     pub study_id: i64,
     pub index: u64,
     pub attempt: u64,
+    pub secret: u128,
+}
+
+impl LeaseKey {
+    /// The secret as stored and sent: 32 lowercase hex digits.
+    pub fn secret_hex(&self) -> String {
+        format!("{:032x}", self.secret)
+    }
+    /// Parses a secret as sent; anything but 1–32 hex digits is `None`.
+    pub fn parse_secret(s: &str) -> Option<u128> {
+        (!s.is_empty() && s.len() <= 32)
+            .then(|| u128::from_str_radix(s, 16).ok())
+            .flatten()
+    }
 }
 
 /// A stored job result.
@@ -1002,10 +1020,11 @@ impl Writer {
         }
         let expires = t + self.config.lease_ttl.as_secs_f64();
         let rows = sqlx::query(
-            "UPDATE jobs SET state = 'leased', attempt = attempt + 1, worker = ?, lease_expires = ?, leased_at = ?
+            "UPDATE jobs SET state = 'leased', attempt = attempt + 1, worker = ?, lease_expires = ?, leased_at = ?,
+                 lease_secret = lower(hex(randomblob(16)))
              WHERE study_id = ? AND idx IN (
                  SELECT idx FROM jobs WHERE study_id = ? AND state = 'pending' AND not_before <= ? ORDER BY idx LIMIT ?)
-             RETURNING idx, attempt, seed, params, depends_on",
+             RETURNING idx, attempt, seed, params, depends_on, lease_secret",
         )
         .bind(worker)
         .bind(expires)
@@ -1032,6 +1051,9 @@ impl Writer {
                     study_id: sid,
                     index: r.get::<i64, _>(0) as u64,
                     attempt: r.get::<i64, _>(1) as u64,
+                    secret: LeaseKey::parse_secret(&r.get::<String, _>(5)).ok_or_else(|| {
+                        Error::Transport("a lease secret did not read back".into())
+                    })?,
                 },
                 seed: r.get::<i64, _>(2) as u64,
                 params_json: r.get(3),
@@ -1043,16 +1065,79 @@ impl Writer {
         Ok(out)
     }
 
-    async fn heartbeat(&mut self, worker: &str, keys: Vec<LeaseKey>) -> Result<Vec<LeaseKey>> {
-        let t = now();
-        let expires = t + self.config.lease_ttl.as_secs_f64();
-        sqlx::query("UPDATE workers SET last_seen = ? WHERE id = ?")
+    /// Refuses a worker id this coordinator never registered (or has pruned).
+    async fn registered(&mut self, worker: &str, t: f64) -> Result<()> {
+        let n = sqlx::query("UPDATE workers SET last_seen = ? WHERE id = ?")
             .bind(t)
             .bind(worker)
             .execute(&mut self.conn)
-            .await?;
+            .await?
+            .rows_affected();
+        if n == 0 {
+            return Err(Error::NotFound(format!(
+                "worker `{}` is not registered with this coordinator: register again",
+                crate::limits::escaped(worker)
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether `k` is the job's current attempt (leased, or done by it). If it is, the
+    /// caller must be its holder with its secret, or the whole request is refused with
+    /// PERMISSION_DENIED before anything changes. A stale attempt is `false`: such a
+    /// request is answered as before (rejected, lost) and changes nothing either.
+    async fn current_lease(&mut self, worker: &str, k: &LeaseKey) -> Result<bool> {
+        let row = sqlx::query(
+            "SELECT state, attempt, worker, lease_secret FROM jobs WHERE study_id = ? AND idx = ?",
+        )
+        .bind(k.study_id)
+        .bind(k.index as i64)
+        .fetch_optional(&mut self.conn)
+        .await?;
+        let Some(r) = row else {
+            return Ok(false);
+        };
+        let state: String = r.get(0);
+        if r.get::<i64, _>(1) as u64 != k.attempt
+            || (state != JobState::Leased.as_str() && state != JobState::Done.as_str())
+        {
+            return Ok(false);
+        }
+        let holder: Option<String> = r.get(2);
+        let secret: Option<String> = r.get(3);
+        if holder.as_deref() != Some(worker) || secret.as_deref() != Some(&k.secret_hex()) {
+            tracing::warn!(
+                worker = %crate::limits::escaped(worker),
+                study = k.study_id,
+                index = k.index,
+                attempt = k.attempt,
+                "refused: a lease presented by a caller that does not hold it"
+            );
+            return Err(Error::PermissionDenied(format!(
+                "job {} of study {} (attempt {}) is not leased to worker `{}` with this secret",
+                k.index,
+                k.study_id,
+                k.attempt,
+                crate::limits::escaped(worker)
+            )));
+        }
+        Ok(true)
+    }
+
+    async fn heartbeat(&mut self, worker: &str, keys: Vec<LeaseKey>) -> Result<Vec<LeaseKey>> {
+        let t = now();
+        let expires = t + self.config.lease_ttl.as_secs_f64();
+        self.registered(worker, t).await?;
+        let mut current = Vec::with_capacity(keys.len());
+        for k in &keys {
+            current.push(self.current_lease(worker, k).await?);
+        }
         let mut lost = Vec::new();
-        for k in keys {
+        for (k, current) in keys.into_iter().zip(current) {
+            if !current {
+                lost.push(k);
+                continue;
+            }
             let n = sqlx::query(
                 "UPDATE jobs SET lease_expires = ? WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'",
             )
@@ -1076,9 +1161,28 @@ impl Writer {
         done: Vec<(LeaseKey, StoredResult)>,
     ) -> Result<Vec<CompletionOutcome>> {
         let t = now();
+        self.registered(worker, t).await?;
+        for (k, res) in &done {
+            crate::limits::check_result(&self.config.limits, k, res)?;
+        }
+        let mut current = Vec::with_capacity(done.len());
+        for (k, _) in &done {
+            current.push(self.current_lease(worker, k).await?);
+        }
         let mut out = Vec::with_capacity(done.len());
         let mut touched = Vec::new();
-        for (k, res) in done {
+        for ((k, res), current) in done.into_iter().zip(current) {
+            if !current {
+                tracing::warn!(
+                    worker = %crate::limits::escaped(worker),
+                    study = k.study_id,
+                    index = k.index,
+                    attempt = k.attempt,
+                    "stale completion rejected"
+                );
+                out.push(CompletionOutcome::Rejected);
+                continue;
+            }
             let metrics = metrics_json(&res.metrics);
             let n = sqlx::query(
                 "UPDATE jobs SET state = 'done', metrics = ?, artifact = ?, run_seconds = ?, finished_at = ?,
@@ -1235,13 +1339,15 @@ impl Writer {
         mode: FailMode,
     ) -> Result<FailOutcome> {
         let t = now();
-        let held = sqlx::query("SELECT 1 FROM jobs WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'")
-            .bind(k.study_id)
-            .bind(k.index as i64)
-            .bind(k.attempt as i64)
-            .fetch_optional(&mut self.conn)
-            .await?
-            .is_some();
+        self.registered(worker, t).await?;
+        let held = self.current_lease(worker, &k).await?
+            && sqlx::query("SELECT 1 FROM jobs WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'")
+                .bind(k.study_id)
+                .bind(k.index as i64)
+                .bind(k.attempt as i64)
+                .fetch_optional(&mut self.conn)
+                .await?
+                .is_some();
         if !held {
             return Ok(FailOutcome::Rejected);
         }
@@ -1254,7 +1360,11 @@ impl Writer {
             return Ok(FailOutcome::Released);
         }
         let permanent = mode == FailMode::Permanent;
-        let error = format!("{error} (worker {worker})");
+        let error = format!(
+            "{} (worker {})",
+            crate::limits::truncated(error, self.config.limits.max_error_bytes),
+            crate::limits::escaped(worker)
+        );
         self.record_failure(k.study_id, k.index, &error, t, permanent)
             .await
     }

@@ -12,14 +12,16 @@ use tokio::net::TcpListener;
 use tonic::transport::server::TcpIncoming;
 use tonic::{Request, Response, Status};
 
+use crate::auth::{require, Authenticator, Role, Security};
+use crate::limits::{self, Limits};
 use crate::queue::{
     self, CompletionOutcome, FailMode, LeaseKey, Queue, StoredResult, StudyInfo, StudyState,
 };
 use crate::spec;
 use crate::{Error, Result};
 
-/// Largest gRPC message accepted or sent (study submissions carry trial files).
-pub const MAX_MESSAGE_BYTES: usize = 256 * 1024 * 1024;
+/// Default largest gRPC message accepted or sent ([`Limits::max_message_bytes`]).
+pub const MAX_MESSAGE_BYTES: usize = limits::MAX_MESSAGE_BYTES;
 const CHUNK: usize = 256 * 1024;
 
 /// The service state.
@@ -27,11 +29,16 @@ const CHUNK: usize = 256 * 1024;
 pub struct Service {
     queue: Queue,
     lease_ttl: Duration,
+    limits: Limits,
 }
 
 impl Service {
-    pub fn new(queue: Queue, lease_ttl: Duration) -> Self {
-        Service { queue, lease_ttl }
+    pub fn new(queue: Queue, lease_ttl: Duration, limits: Limits) -> Self {
+        Service {
+            queue,
+            lease_ttl,
+            limits,
+        }
     }
 }
 
@@ -48,10 +55,17 @@ fn fail_mode(release: bool, permanent: bool) -> FailMode {
 
 fn key(l: Option<pb::LeaseRef>) -> std::result::Result<LeaseKey, Status> {
     let l = l.ok_or_else(|| Status::invalid_argument("missing field `lease`"))?;
+    let secret = LeaseKey::parse_secret(&l.secret).ok_or_else(|| {
+        Status::permission_denied(format!(
+            "job {} of study {}: the lease carries no valid secret (field `secret`, as leased)",
+            l.index, l.study_id
+        ))
+    })?;
     Ok(LeaseKey {
         study_id: l.study_id,
         index: l.index,
         attempt: l.attempt,
+        secret,
     })
 }
 
@@ -60,6 +74,7 @@ fn lease_ref(k: &LeaseKey) -> pb::LeaseRef {
         study_id: k.study_id,
         index: k.index,
         attempt: k.attempt,
+        secret: k.secret_hex(),
     }
 }
 
@@ -152,7 +167,9 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::RegisterWorkerRequest>,
     ) -> std::result::Result<Response<pb::RegisterWorkerResponse>, Status> {
+        require(&req, Role::Worker, "RegisterWorker")?;
         let r = req.into_inner();
+        limits::check_worker_name(&self.limits, &r.worker_name)?;
         if r.protocol_version != pb::PROTOCOL_VERSION {
             return Err(Error::Protocol(format!(
                 "worker `{}` speaks protocol version {}, this coordinator speaks version {}: \
@@ -164,7 +181,15 @@ impl Coordinator for Service {
             .into());
         }
         let ours = i2s_study::settings::schema_fingerprint();
-        if !r.pipeline_schema.is_empty() && r.pipeline_schema != ours {
+        if r.pipeline_schema.is_empty() {
+            return Err(Error::Protocol(format!(
+                "worker `{}` sent no pipeline_schema: a worker must announce the pipeline \
+                 settings it was built with",
+                r.worker_name
+            ))
+            .into());
+        }
+        if r.pipeline_schema != ours {
             let theirs: std::collections::BTreeSet<&str> = r.pipeline_schema.split(',').collect();
             let mine: std::collections::BTreeSet<&str> = ours.split(',').collect();
             let only_here: Vec<&str> = mine.difference(&theirs).copied().collect();
@@ -207,17 +232,18 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::LeaseJobsRequest>,
     ) -> std::result::Result<Response<pb::LeaseJobsResponse>, Status> {
+        require(&req, Role::Worker, "LeaseJobs")?;
         let r = req.into_inner();
-        let jobs = self.queue.lease(&r.worker_id, r.max_jobs.min(1024)).await?;
-        let jobs = jobs
-            .into_iter()
+        let leased = self.queue.lease(&r.worker_id, r.max_jobs.min(1024)).await?;
+        let jobs: Vec<pb::Job> = leased
+            .iter()
             .map(|j| pb::Job {
                 study_id: j.key.study_id,
                 study_name: j.study.name.clone(),
                 index: j.key.index,
                 attempt: j.key.attempt,
                 seed: j.seed,
-                params_json: j.params_json,
+                params_json: j.params_json.clone(),
                 kind: j.study.kind.clone(),
                 spec_json: j.study.spec_json.clone(),
                 inputs: j
@@ -233,15 +259,34 @@ impl Coordinator for Service {
                     .collect(),
                 baseline_index: j.baseline.as_ref().map(|b| b.0),
                 baseline_result: j.baseline.as_ref().map(|b| result_to_pb(&b.1)),
+                lease_secret: j.key.secret_hex(),
             })
             .collect();
-        Ok(Response::new(pb::LeaseJobsResponse { jobs }))
+        // Only what fits one response is handed out: the rest is given back at once,
+        // untried and uncharged, instead of failing the whole response after the leases
+        // were taken.
+        let budget = self.limits.max_message_bytes.saturating_sub(64 * 1024);
+        let mut size = 0usize;
+        let mut send = Vec::with_capacity(jobs.len());
+        for (job, j) in jobs.into_iter().zip(&leased) {
+            let len = prost::Message::encoded_len(&job) + 16;
+            if send.is_empty() || size + len <= budget {
+                size += len;
+                send.push(job);
+            } else {
+                self.queue
+                    .fail(&r.worker_id, j.key, "", FailMode::Release)
+                    .await?;
+            }
+        }
+        Ok(Response::new(pb::LeaseJobsResponse { jobs: send }))
     }
 
     async fn heartbeat(
         &self,
         req: Request<pb::HeartbeatRequest>,
     ) -> std::result::Result<Response<pb::HeartbeatResponse>, Status> {
+        require(&req, Role::Worker, "Heartbeat")?;
         let r = req.into_inner();
         let keys = r
             .leases
@@ -258,6 +303,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::CompleteJobsRequest>,
     ) -> std::result::Result<Response<pb::CompleteJobsResponse>, Status> {
+        require(&req, Role::Worker, "CompleteJobs")?;
         let r = req.into_inner();
         let mut done = Vec::with_capacity(r.completions.len());
         for c in r.completions {
@@ -284,6 +330,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::FailJobRequest>,
     ) -> std::result::Result<Response<pb::FailJobResponse>, Status> {
+        require(&req, Role::Worker, "FailJob")?;
         let r = req.into_inner();
         let k = key(r.lease)?;
         let o = self
@@ -301,6 +348,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::FetchInputRequest>,
     ) -> std::result::Result<Response<Self::FetchInputStream>, Status> {
+        require(&req, Role::Worker, "FetchInput")?;
         let sha = req.into_inner().sha256;
         let content = self.queue.input(&sha).await?;
         let total = content.len() as u64;
@@ -327,15 +375,23 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::SubmitStudyRequest>,
     ) -> std::result::Result<Response<pb::SubmitStudyResponse>, Status> {
+        require(&req, Role::Client, "SubmitStudy")?;
         let r = req.into_inner();
-        let contents: BTreeMap<String, Vec<u8>> =
-            r.inputs.into_iter().map(|i| (i.name, i.content)).collect();
         let file = if r.spec_path.is_empty() {
             "study.toml".to_string()
         } else {
             r.spec_path
         };
+        limits::check_inputs(
+            &self.limits,
+            &file,
+            0,
+            r.inputs.iter().map(|i| (i.name.as_str(), i.content.len())),
+        )?;
+        let contents: BTreeMap<String, Vec<u8>> =
+            r.inputs.into_iter().map(|i| (i.name, i.content)).collect();
         let prepared = spec::prepare(&r.spec_toml, &file, &contents).map_err(Error::from)?;
+        limits::check_inputs(&self.limits, &file, prepared.spec.trials.len(), [])?;
         if let Some(why) = prepared.spec.kind().ok().and_then(|k| k.missing()) {
             tracing::warn!(
                 study = %prepared.spec.name,
@@ -357,6 +413,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::GetStudyStatusRequest>,
     ) -> std::result::Result<Response<pb::StudyStatus>, Status> {
+        require(&req, Role::Client, "GetStudyStatus")?;
         let s = req.into_inner().study;
         let infos = self
             .queue
@@ -373,6 +430,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::WatchStudyRequest>,
     ) -> std::result::Result<Response<Self::WatchStudyStream>, Status> {
+        require(&req, Role::Client, "WatchStudy")?;
         let name = req.into_inner().study;
         // Fail early on an unknown study.
         self.queue.status(Some(&name)).await?;
@@ -429,6 +487,7 @@ impl Coordinator for Service {
         &self,
         req: Request<pb::CancelStudyRequest>,
     ) -> std::result::Result<Response<pb::CancelStudyResponse>, Status> {
+        require(&req, Role::Client, "CancelStudy")?;
         let n = self.queue.cancel(&req.into_inner().study).await?;
         Ok(Response::new(pb::CancelStudyResponse { cancelled_jobs: n }))
     }
@@ -438,45 +497,92 @@ impl Coordinator for Service {
 pub struct ServerHandle {
     pub addr: SocketAddr,
     pub queue: Queue,
-    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    /// Where the plaintext health-only service listens, if asked for.
+    pub health_addr: Option<SocketAddr>,
+    tls: bool,
+    shutdown: Option<tokio::sync::watch::Sender<bool>>,
     task: tokio::task::JoinHandle<()>,
+    health_task: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl ServerHandle {
-    /// The URL workers connect to.
+    /// The URL workers connect to (`https://` when the server has TLS).
     pub fn url(&self) -> String {
-        format!("http://{}", self.addr)
+        format!(
+            "{}://{}",
+            if self.tls { "https" } else { "http" },
+            self.addr
+        )
     }
     /// Stops serving and waits for the server task.
     pub async fn stop(mut self) {
         if let Some(tx) = self.shutdown.take() {
-            let _ = tx.send(());
+            let _ = tx.send(true);
         }
         let _ = self.task.await;
+        if let Some(h) = self.health_task.take() {
+            let _ = h.await;
+        }
     }
 }
 
-/// Binds `listen` (port 0 for any), opens the queue and serves until stopped. A
-/// background task reaps expired leases every second.
+/// How to serve, beyond the queue's settings.
+#[derive(Debug, Clone, Default)]
+pub struct ServeOptions {
+    pub security: Security,
+    /// Also serve the gRPC health service alone, in plaintext, here (for probes that
+    /// cannot speak TLS, such as the kubelet's).
+    pub health_listen: Option<String>,
+}
+
+async fn bind(listen: &str) -> Result<TcpListener> {
+    TcpListener::bind(listen).await.map_err(|e| Error::Io {
+        path: listen.to_string(),
+        source: e,
+    })
+}
+
+/// Binds `listen` (port 0 for any), opens the queue and serves until stopped, on
+/// loopback without tokens or TLS. A background task reaps expired leases every second.
 pub async fn start(
     db: &std::path::Path,
     listen: &str,
     config: queue::QueueConfig,
 ) -> Result<ServerHandle> {
+    start_with(db, listen, config, ServeOptions::default()).await
+}
+
+/// [`start`] with tokens, TLS and a health port ([`ServeOptions`]). A non-loopback
+/// `listen` without TLS and tokens is refused unless `--insecure`.
+pub async fn start_with(
+    db: &std::path::Path,
+    listen: &str,
+    config: queue::QueueConfig,
+    opts: ServeOptions,
+) -> Result<ServerHandle> {
     let lease_ttl = config.lease_ttl;
-    let queue = Queue::open(db, config).await?;
-    let listener = TcpListener::bind(listen).await.map_err(|e| Error::Io {
-        path: listen.to_string(),
-        source: e,
-    })?;
+    let limits = config.limits.clone();
+    let tls = match &opts.security.tls {
+        Some(t) => Some(t.config()?),
+        None => None,
+    };
+    let listener = bind(listen).await?;
     let addr = listener.local_addr().map_err(|e| Error::Io {
         path: listen.to_string(),
         source: e,
     })?;
-    let svc = CoordinatorServer::new(Service::new(queue.clone(), lease_ttl))
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    opts.security.check_exposure(listen, &[addr])?;
+    let queue = Queue::open(db, config).await?;
+    let svc = CoordinatorServer::new(Service::new(queue.clone(), lease_ttl, limits.clone()))
+        .max_decoding_message_size(limits.max_message_bytes)
+        .max_encoding_message_size(limits.max_message_bytes);
+    let svc = tonic::service::interceptor::InterceptedService::new(
+        svc,
+        Authenticator::new(opts.security.tokens.clone()),
+    );
+    let (health, health_svc) = tonic_health::server::health_reporter();
+    health.set_serving::<CoordinatorServer<Service>>().await;
+    let (tx, rx) = tokio::sync::watch::channel(false);
     let reaper_q = queue.clone();
     let reaper = tokio::spawn(async move {
         let mut iv = tokio::time::interval(Duration::from_secs(1));
@@ -487,14 +593,20 @@ pub async fn start(
             }
         }
     });
+    let mut builder = tonic::transport::Server::builder().tcp_nodelay(true);
+    if let Some(t) = tls.clone() {
+        builder = builder
+            .tls_config(t)
+            .map_err(|e| Error::Transport(format!("TLS settings: {e}")))?;
+    }
+    let router = builder.add_service(health_svc.clone()).add_service(svc);
+    let mut stop_main = rx.clone();
     let task = tokio::spawn(async move {
-        let r = tonic::transport::Server::builder()
-            .tcp_nodelay(true)
-            .add_service(svc)
+        let r = router
             .serve_with_incoming_shutdown(
                 TcpIncoming::from(listener).with_nodelay(Some(true)),
-                async {
-                    let _ = rx.await;
+                async move {
+                    let _ = stop_main.wait_for(|s| *s).await;
                 },
             )
             .await;
@@ -503,12 +615,45 @@ pub async fn start(
             tracing::error!("server stopped: {e}");
         }
     });
-    tracing::info!(%addr, db = %db.display(), "coordinator serving");
+    let (health_addr, health_task) = match &opts.health_listen {
+        Some(h) => {
+            let l = bind(h).await?;
+            let a = l.local_addr().map_err(|e| Error::Io {
+                path: h.clone(),
+                source: e,
+            })?;
+            let mut stop_health = rx.clone();
+            let t = tokio::spawn(async move {
+                let r = tonic::transport::Server::builder()
+                    .add_service(health_svc)
+                    .serve_with_incoming_shutdown(TcpIncoming::from(l), async move {
+                        let _ = stop_health.wait_for(|s| *s).await;
+                    })
+                    .await;
+                if let Err(e) = r {
+                    tracing::error!("health server stopped: {e}");
+                }
+            });
+            tracing::info!(addr = %a, "gRPC health service (plaintext, health only)");
+            (Some(a), Some(t))
+        }
+        None => (None, None),
+    };
+    tracing::info!(
+        %addr,
+        db = %db.display(),
+        tls = tls.is_some(),
+        tokens = opts.security.tokens.as_ref().is_some_and(|t| !t.is_empty()),
+        "coordinator serving"
+    );
     Ok(ServerHandle {
         addr,
         queue,
+        health_addr,
+        tls: tls.is_some(),
         shutdown: Some(tx),
         task,
+        health_task,
     })
 }
 

@@ -7,7 +7,12 @@
 
 /// Version of the wire protocol. A worker whose version differs is refused at
 /// registration with FAILED_PRECONDITION naming both versions.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
+
+/// Default largest gRPC message either way, bytes (the coordinator's
+/// `--max-message-bytes`): far below tonic's 256 MiB, so that no single request can make
+/// the coordinator buffer much. Inputs are streamed in chunks.
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
 pub mod v1 {
     tonic::include_proto!("i2s.v1");

@@ -33,7 +33,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
         let held: Vec<_> = rows
             .iter()
             .filter(|r| r.status == JobState::Leased)
-            .map(|r| (r.index, r.attempts))
+            .map(|r| (r.index, r.attempts, r.worker.clone().unwrap_or_default()))
             .collect();
         if !held.is_empty() {
             break held;
@@ -53,7 +53,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
     assert_eq!(s.count(JobState::Done), 40, "{s:?}");
     let rows = c.export("kw").await;
     let sid = s.study_id;
-    for (idx, attempt) in &held {
+    for (idx, attempt, doomed) in &held {
         let r = &rows[*idx as usize];
         assert!(
             r.attempts > *attempt,
@@ -63,11 +63,13 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
             r.worker.as_deref().map(|w| w.starts_with("healthy")),
             Some(true)
         );
-        // The dead lease's late completion is rejected and changes nothing.
+        // The dead lease's late completion (its worker id, an old attempt) is rejected
+        // and changes nothing, whatever secret it carries.
         let late = queue::LeaseKey {
             study_id: sid,
             index: *idx,
             attempt: *attempt,
+            secret: 0,
         };
         let bogus = StoredResult {
             metrics: BTreeMap::from([("u0".to_string(), -1.0)]),
@@ -76,7 +78,7 @@ async fn killed_worker_leases_expire_and_rerun_elsewhere() {
         let o = c
             .server
             .queue
-            .complete("doomed", vec![(late, bogus)])
+            .complete(doomed, vec![(late, bogus)])
             .await
             .unwrap();
         assert_eq!(o, vec![CompletionOutcome::Rejected]);

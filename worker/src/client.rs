@@ -18,8 +18,9 @@ use std::time::{Duration, Instant};
 use i2s_proto as pb;
 use i2s_proto::coordinator_client::CoordinatorClient;
 use tokio::sync::mpsc;
-use tonic::transport::{Channel, Endpoint};
 use tonic::Code;
+
+use crate::auth::{Client, ClientAuth};
 
 use crate::executor::{Executor, JobError, JobInput, JobOutput, LocalInput};
 use crate::inputs::InputCache;
@@ -46,6 +47,8 @@ pub struct WorkerConfig {
     pub shutdown_grace: Duration,
     /// Poll interval when the queue has nothing runnable.
     pub idle_poll: Duration,
+    /// Token and TLS settings ([`ClientAuth::from_env`] in the binary).
+    pub auth: ClientAuth,
 }
 
 impl WorkerConfig {
@@ -62,6 +65,7 @@ impl WorkerConfig {
             max_backoff: Duration::from_secs(5),
             shutdown_grace: Duration::from_secs(60),
             idle_poll: Duration::from_millis(200),
+            auth: ClientAuth::default(),
         }
     }
 }
@@ -91,8 +95,8 @@ struct State {
     cfg: WorkerConfig,
     executor: Arc<dyn Executor>,
     cache: InputCache,
-    /// Leases running on the blocking pool.
-    running: HashMap<(i64, u64), u64>,
+    /// Leases running on the blocking pool, with their attempt and secret.
+    running: HashMap<(i64, u64), pb::LeaseRef>,
     /// Results not yet accepted by the coordinator.
     outbox: Vec<Finished>,
     tx: mpsc::UnboundedSender<Finished>,
@@ -177,23 +181,21 @@ enum ConnectError {
 async fn connect(
     cfg: &WorkerConfig,
     kinds: Vec<String>,
-) -> std::result::Result<(CoordinatorClient<Channel>, pb::RegisterWorkerResponse), ConnectError> {
-    let ep = Endpoint::from_shared(cfg.coordinator.clone())
-        .map_err(|e| {
-            ConnectError::Fatal(Error::Rpc(format!(
-                "bad coordinator URL {:?}: {e}",
-                cfg.coordinator
-            )))
-        })?
+) -> std::result::Result<(Client, pb::RegisterWorkerResponse), ConnectError> {
+    let ep = cfg
+        .auth
+        .endpoint(&cfg.coordinator)
+        .map_err(ConnectError::Fatal)?
         .connect_timeout(Duration::from_secs(3))
         .tcp_nodelay(true);
+    let bearer = cfg.auth.interceptor().map_err(ConnectError::Fatal)?;
     let ch = ep
         .connect()
         .await
         .map_err(|e| ConnectError::Retry(e.to_string()))?;
-    let mut client = CoordinatorClient::new(ch)
-        .max_decoding_message_size(256 << 20)
-        .max_encoding_message_size(256 << 20);
+    let mut client = CoordinatorClient::with_interceptor(ch, bearer)
+        .max_decoding_message_size(pb::MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(pb::MAX_MESSAGE_BYTES);
     let reg = client
         .register_worker(pb::RegisterWorkerRequest {
             protocol_version: cfg.protocol_version,
@@ -204,9 +206,12 @@ async fn connect(
         })
         .await
         .map_err(|s| match s.code() {
-            Code::FailedPrecondition | Code::InvalidArgument | Code::PermissionDenied => {
-                ConnectError::Fatal(Error::Rpc(s.message().to_string()))
-            }
+            // What retrying cannot fix: another release, a refused name, a wrong token.
+            Code::FailedPrecondition
+            | Code::InvalidArgument
+            | Code::PermissionDenied
+            | Code::Unauthenticated
+            | Code::ResourceExhausted => ConnectError::Fatal(Error::Rpc(s.message().to_string())),
             _ => ConnectError::Retry(s.to_string()),
         })?
         .into_inner();
@@ -219,7 +224,7 @@ fn lost(s: tonic::Status) -> SessionEnd {
 
 async fn session(
     st: &mut State,
-    mut client: CoordinatorClient<Channel>,
+    mut client: Client,
     reg: pb::RegisterWorkerResponse,
     shutdown: &mut std::pin::Pin<&mut (impl Future<Output = ()> + Send)>,
 ) -> SessionEnd {
@@ -303,21 +308,13 @@ async fn session(
 
 async fn heartbeat(
     st: &mut State,
-    client: &mut CoordinatorClient<Channel>,
+    client: &mut Client,
     wid: &str,
 ) -> std::result::Result<(), tonic::Status> {
     if st.running.is_empty() {
         return Ok(());
     }
-    let leases = st
-        .running
-        .iter()
-        .map(|(&(study_id, index), &attempt)| pb::LeaseRef {
-            study_id,
-            index,
-            attempt,
-        })
-        .collect();
+    let leases = st.running.values().cloned().collect();
     let r = client
         .heartbeat(pb::HeartbeatRequest {
             worker_id: wid.to_string(),
@@ -338,48 +335,43 @@ async fn heartbeat(
 
 async fn flush(
     st: &mut State,
-    client: &mut CoordinatorClient<Channel>,
+    client: &mut Client,
     wid: &str,
 ) -> std::result::Result<(), tonic::Status> {
-    let (ok, failed): (Vec<Finished>, Vec<Finished>) = std::mem::take(&mut st.outbox)
+    let (ok, mut failed): (Vec<Finished>, Vec<Finished>) = std::mem::take(&mut st.outbox)
         .into_iter()
         .partition(|f| f.outcome.is_ok());
     let mut keep = Vec::new();
     if !ok.is_empty() {
-        let completions = ok
-            .iter()
-            .map(|f| {
-                let o = f.outcome.as_ref().expect("partitioned");
-                pb::Completion {
-                    lease: Some(f.lease),
-                    result: Some(pb::JobResult {
-                        metrics: o
-                            .metrics
-                            .iter()
-                            .map(|(k, v)| pb::Metric {
-                                name: k.clone(),
-                                value: *v,
-                            })
-                            .collect(),
-                        artifact: o.artifact.clone(),
-                        run_seconds: f.seconds,
-                    }),
-                }
-            })
-            .collect();
-        match client
-            .complete_jobs(pb::CompleteJobsRequest {
-                worker_id: wid.to_string(),
-                completions,
-            })
-            .await
-        {
-            Ok(r) => {
-                for o in r.into_inner().outcomes {
-                    if o == pb::CompletionOutcome::Rejected as i32 {
-                        st.stats.rejected += 1;
-                    } else {
-                        st.stats.accepted += 1;
+        match complete(client, wid, &ok).await {
+            Ok(outcomes) => st.count(&outcomes),
+            // A result the coordinator will not store (over a limit, a non-finite
+            // metric): find which by sending them one by one, and report that job as
+            // failed for good with the coordinator's reason, so nothing loops.
+            Err(s) if refused(&s) => {
+                let mut rest = ok.into_iter();
+                for f in rest.by_ref() {
+                    match complete(client, wid, std::slice::from_ref(&f)).await {
+                        Ok(outcomes) => st.count(&outcomes),
+                        Err(s) if refused(&s) => {
+                            tracing::warn!(
+                                study = f.lease.study_id,
+                                index = f.lease.index,
+                                "coordinator refused the result: {}",
+                                s.message()
+                            );
+                            failed.push(Finished {
+                                outcome: Err(JobError::permanent(format!(
+                                    "the coordinator refused the result: {}",
+                                    s.message()
+                                ))),
+                                ..f
+                            });
+                        }
+                        Err(s) => {
+                            st.outbox = std::iter::once(f).chain(rest).chain(failed).collect();
+                            return Err(s);
+                        }
                     }
                 }
             }
@@ -404,7 +396,7 @@ async fn flush(
         match client
             .fail_job(pb::FailJobRequest {
                 worker_id: wid.to_string(),
-                lease: Some(f.lease),
+                lease: Some(f.lease.clone()),
                 error: e.message,
                 release: false,
                 permanent: !e.retry,
@@ -425,16 +417,68 @@ async fn flush(
     }
 }
 
-async fn release_running(st: &mut State, client: &mut CoordinatorClient<Channel>, wid: &str) {
-    for (&(study_id, index), &attempt) in &st.running {
+/// A refusal of the request itself, which resending cannot change.
+fn refused(s: &tonic::Status) -> bool {
+    matches!(
+        s.code(),
+        Code::InvalidArgument | Code::ResourceExhausted | Code::OutOfRange
+    )
+}
+
+async fn complete(
+    client: &mut Client,
+    wid: &str,
+    done: &[Finished],
+) -> std::result::Result<Vec<i32>, tonic::Status> {
+    let completions = done
+        .iter()
+        .filter_map(|f| {
+            let o = f.outcome.as_ref().ok()?;
+            Some(pb::Completion {
+                lease: Some(f.lease.clone()),
+                result: Some(pb::JobResult {
+                    metrics: o
+                        .metrics
+                        .iter()
+                        .map(|(k, v)| pb::Metric {
+                            name: k.clone(),
+                            value: *v,
+                        })
+                        .collect(),
+                    artifact: o.artifact.clone(),
+                    run_seconds: f.seconds,
+                }),
+            })
+        })
+        .collect();
+    Ok(client
+        .complete_jobs(pb::CompleteJobsRequest {
+            worker_id: wid.to_string(),
+            completions,
+        })
+        .await?
+        .into_inner()
+        .outcomes)
+}
+
+impl State {
+    fn count(&mut self, outcomes: &[i32]) {
+        for &o in outcomes {
+            if o == pb::CompletionOutcome::Rejected as i32 {
+                self.stats.rejected += 1;
+            } else {
+                self.stats.accepted += 1;
+            }
+        }
+    }
+}
+
+async fn release_running(st: &mut State, client: &mut Client, wid: &str) {
+    for lease in st.running.values() {
         let _ = client
             .fail_job(pb::FailJobRequest {
                 worker_id: wid.to_string(),
-                lease: Some(pb::LeaseRef {
-                    study_id,
-                    index,
-                    attempt,
-                }),
+                lease: Some(lease.clone()),
                 error: "worker shut down before the job finished".into(),
                 release: true,
                 permanent: false,
@@ -450,7 +494,7 @@ async fn release_running(st: &mut State, client: &mut CoordinatorClient<Channel>
 
 async fn fetch_input(
     st: &State,
-    client: &mut CoordinatorClient<Channel>,
+    client: &mut Client,
     r: &pb::InputRef,
 ) -> std::result::Result<PathBuf, tonic::Status> {
     if let Some(p) = st.cache.get(&r.sha256) {
@@ -513,15 +557,16 @@ fn job_input(j: &pb::Job, inputs: Vec<LocalInput>) -> std::result::Result<JobInp
 
 async fn start_job(
     st: &mut State,
-    client: &mut CoordinatorClient<Channel>,
+    client: &mut Client,
     j: pb::Job,
 ) -> std::result::Result<(), tonic::Status> {
     let lease = pb::LeaseRef {
         study_id: j.study_id,
         index: j.index,
         attempt: j.attempt,
+        secret: j.lease_secret.clone(),
     };
-    st.running.insert((j.study_id, j.index), j.attempt);
+    st.running.insert((j.study_id, j.index), lease.clone());
     let mut inputs = Vec::with_capacity(j.inputs.len());
     for r in &j.inputs {
         match fetch_input(st, client, r).await {

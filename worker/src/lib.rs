@@ -4,6 +4,7 @@
 //! kinds of the `i2s-study` crate. The verified input cache is [`inputs`]. The numerics
 //! live in `i2s-biomech`, the studies in `i2s-study`.
 
+pub mod auth;
 pub mod client;
 pub mod error;
 pub mod executor;

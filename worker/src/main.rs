@@ -1,4 +1,5 @@
 //! `worker --coordinator URL --threads N`: leases jobs and runs the numeric pipeline.
+//! Its token and TLS files come from the environment (`i2s_worker::auth`).
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -42,6 +43,10 @@ async fn main() -> anyhow::Result<()> {
             .unwrap_or(1)
     });
     let mut cfg = WorkerConfig::new(args.coordinator, threads);
+    // Token and TLS from the environment only (I2S_TOKEN_FILE or I2S_TOKEN, I2S_TLS_CA,
+    // I2S_TLS_CERT, I2S_TLS_KEY, I2S_TLS_DOMAIN): a token on the command line would
+    // show in `ps`.
+    cfg.auth = i2s_worker::auth::ClientAuth::from_env()?;
     if let Some(n) = args.name {
         cfg.name = n;
     }

@@ -130,7 +130,23 @@ pub fn run_job(cache: &ContextCache, job: &JobInput) -> Result<JobOutput> {
         return Err(not_built(kind));
     }
     let settings = crate::settings::job_settings(&job.spec.pipeline, &job.params)?;
-    kind.run(cache, job, &settings)
+    let mut out = kind.run(cache, job, &settings)?;
+    leave_out_undefined(&mut out.metrics);
+    Ok(out)
+}
+
+/// Name of the metric counting the metrics a job left out as undefined.
+pub const METRICS_UNDEFINED: &str = "metrics_undefined";
+
+/// An undefined metric (a correlation of a constant series, a ratio over no frames) is
+/// left out of the result, and their number is the metric [`METRICS_UNDEFINED`]: the
+/// coordinator refuses non-finite values rather than storing them as `null`.
+pub fn leave_out_undefined(m: &mut std::collections::BTreeMap<String, f64>) {
+    let before = m.len();
+    m.retain(|_, v| v.is_finite());
+    if m.len() < before {
+        m.insert(METRICS_UNDEFINED.to_string(), (before - m.len()) as f64);
+    }
 }
 
 pub use crate::sample::is_baseline;
@@ -148,6 +164,22 @@ pub(crate) fn not_built(kind: &dyn Kind) -> Error {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn undefined_metrics_are_left_out_and_counted() {
+        let mut m = std::collections::BTreeMap::from([
+            ("r_fz".to_string(), f64::NAN),
+            ("eR_fz".to_string(), f64::INFINITY),
+            ("r_fx".to_string(), 0.9),
+        ]);
+        leave_out_undefined(&mut m);
+        assert_eq!(m.len(), 2, "{m:?}");
+        assert_eq!(m["r_fx"], 0.9);
+        assert_eq!(m[METRICS_UNDEFINED], 2.0);
+        let mut clean = std::collections::BTreeMap::from([("r_fx".to_string(), 0.9)]);
+        leave_out_undefined(&mut clean);
+        assert_eq!(clean.len(), 1);
+    }
 
     /// Every kind of the registry answers every method, names are unique, and this build
     /// runs every kind.
