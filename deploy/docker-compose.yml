@@ -8,7 +8,7 @@
 # 2. docker compose -f deploy/docker-compose.yml up --build --scale worker=4
 # 3. Submit and watch from the `client` service (same network, client token and cert):
 #    docker compose -f deploy/docker-compose.yml run --rm client \
-#        submit /opt/i2s-sweep/studies/validation.toml
+#        submit --input-root /opt/i2s-sweep /opt/i2s-sweep/studies/validation.toml
 #    docker compose -f deploy/docker-compose.yml run --rm client status
 #    or from this machine through the port published on 127.0.0.1 only:
 #    I2S_TOKEN_FILE=deploy/secrets/client.token I2S_TLS_CA=deploy/secrets/ca.crt \

@@ -352,7 +352,17 @@ fn status_err(s: tonic::Status) -> Error {
 /// `submit STUDY.toml --coordinator URL`: validates locally, then sends the spec and
 /// its input files.
 pub async fn submit(spec_path: &Path, url: &str) -> Result<pb::SubmitStudyResponse> {
-    let (text, inputs) = spec::read_study_file(spec_path)?;
+    submit_with(spec_path, url, &spec::InputPolicy::default()).await
+}
+
+/// [`submit`], with the folders inputs may come from ([`spec::InputPolicy`]): only
+/// the study's folder by default, since a coordinator's clients can download them.
+pub async fn submit_with(
+    spec_path: &Path,
+    url: &str,
+    policy: &spec::InputPolicy,
+) -> Result<pb::SubmitStudyResponse> {
+    let (text, inputs) = spec::read_study_file_within(spec_path, policy)?;
     // Validate before sending: errors name the local file.
     let prepared = spec::prepare(&text, &spec_path.display().to_string(), &inputs)?;
     let kind = prepared.spec.kind()?;
@@ -474,6 +484,38 @@ pub async fn extend(db: &Path, study: &str, n: u64) -> Result<queue::ExtendOutco
     }
     let q = queue::Queue::open(db, QueueConfig::default()).await?;
     q.extend(study, n).await
+}
+
+/// `delete STUDY`: through the serving coordinator, or on a database no coordinator
+/// serves.
+pub async fn delete(src: &Source, study: &str) -> Result<queue::DeleteOutcome> {
+    match src {
+        Source::Db(p) => {
+            if !p.exists() {
+                return Err(Error::NotFound(format!(
+                    "{}: no such database",
+                    p.display()
+                )));
+            }
+            let q = queue::Queue::open(p, QueueConfig::default()).await?;
+            q.delete(study).await
+        }
+        Source::Coordinator(url) => {
+            let mut c = client(url).await?;
+            let r = c
+                .delete_study(pb::DeleteStudyRequest {
+                    study: study.into(),
+                })
+                .await
+                .map_err(status_err)?
+                .into_inner();
+            Ok(queue::DeleteOutcome {
+                jobs: r.jobs,
+                inputs: r.inputs,
+                input_bytes: r.input_bytes,
+            })
+        }
+    }
 }
 
 pub async fn cancel(src: &Source, study: &str) -> Result<u64> {

@@ -63,6 +63,9 @@ enum Cmd {
         /// Largest study accepted, in jobs; larger ones are refused at submission.
         #[arg(long, env = "I2S_MAX_JOBS_PER_STUDY", default_value_t = queue::MAX_JOBS_PER_STUDY)]
         max_jobs_per_study: u64,
+        /// Hours after which a worker not seen (and holding no lease) is removed.
+        #[arg(long, env = "I2S_WORKER_TTL_HOURS", default_value_t = 24.0)]
+        worker_ttl_hours: f64,
         /// Also serve the gRPC health service alone, in plaintext, on this address (for
         /// probes that cannot speak TLS).
         #[arg(long, env = "I2S_HEALTH_LISTEN")]
@@ -74,11 +77,35 @@ enum Cmd {
         #[command(flatten)]
         http: HttpArgs,
     },
-    /// Submit a study to a running coordinator.
+    /// Submit a study to a running coordinator. Its inputs must lie in the study
+    /// file's folder (after resolving `..` and symbolic links) or an --input-root.
     Submit {
         spec: PathBuf,
         #[arg(long, env = "I2S_COORDINATOR", default_value = "http://127.0.0.1:7070")]
         coordinator: String,
+        /// A further folder the study's inputs may come from (repeatable).
+        #[arg(long)]
+        input_root: Vec<PathBuf>,
+        /// Send inputs from anywhere (absolute paths, `..`, symbolic links out).
+        #[arg(long)]
+        allow_outside_paths: bool,
+    },
+    /// Delete a study that is not active (cancel it first), and the stored inputs no
+    /// other study uses.
+    Delete {
+        study: String,
+        #[arg(long, env = "I2S_DB", conflicts_with = "coordinator")]
+        db: Option<PathBuf>,
+        #[arg(long, env = "I2S_COORDINATOR")]
+        coordinator: Option<String>,
+    },
+    /// A consistent copy of the database (SQLite VACUUM INTO), safe while a coordinator
+    /// serves it; the copy is integrity-checked. Never overwrites.
+    Backup {
+        #[arg(long, env = "I2S_DB", default_value = "i2s-sweep.db")]
+        db: PathBuf,
+        #[arg(long)]
+        to: PathBuf,
     },
     /// Counts per state, jobs/s, ETA and failures of one study (or all).
     Status {
@@ -441,6 +468,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             lease_ttl,
             retry_base,
             max_jobs_per_study,
+            worker_ttl_hours,
             health_listen,
             security,
             limits,
@@ -456,6 +484,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 retry_base: Duration::from_secs_f64(retry_base),
                 max_jobs_per_study,
                 limits: limits.limits(),
+                worker_ttl: Duration::from_secs_f64(worker_ttl_hours.max(0.0) * 3600.0),
                 ..QueueConfig::default()
             };
             let srv = server::start_with(
@@ -484,8 +513,17 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             srv.stop().await;
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Submit { spec, coordinator } => {
-            let r = cli::submit(&spec, &coordinator).await?;
+        Cmd::Submit {
+            spec,
+            coordinator,
+            input_root,
+            allow_outside_paths,
+        } => {
+            let policy = i2s_coordinator::spec::InputPolicy {
+                roots: input_root,
+                anywhere: allow_outside_paths,
+            };
+            let r = cli::submit_with(&spec, &coordinator, &policy).await?;
             if r.created {
                 println!(
                     "submitted study `{}`: {} jobs (spec {})",
@@ -534,6 +572,30 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
         } => {
             let n = cli::cancel(&source(db, coordinator), &study).await?;
             println!("cancelled study `{study}`: {n} unfinished jobs cancelled");
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Delete {
+            study,
+            db,
+            coordinator,
+        } => {
+            let o = cli::delete(&source(db, coordinator), &study).await?;
+            println!(
+                "deleted study `{study}`: {} jobs, {} stored inputs ({} bytes) no other study used",
+                o.jobs, o.inputs, o.input_bytes
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Backup { db, to } => {
+            let o = queue::backup(&db, &to).await?;
+            println!(
+                "backup of {} written to {}: {} bytes, {} studies, {} jobs, integrity ok",
+                db.display(),
+                to.display(),
+                o.bytes,
+                o.studies,
+                o.jobs
+            );
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Extend { study, n, db } => {

@@ -44,7 +44,12 @@ pub struct QueueConfig {
     pub max_jobs_per_study: u64,
     /// What one request may carry (metrics, artifacts, names, inputs).
     pub limits: crate::limits::Limits,
+    /// A worker not seen this long, holding no lease, is removed from `workers`.
+    pub worker_ttl: Duration,
 }
+
+/// Seconds between housekeeping passes (worker pruning, WAL checkpoint).
+const HOUSEKEEPING_S: f64 = 60.0;
 
 /// Default of [`QueueConfig::max_jobs_per_study`].
 pub const MAX_JOBS_PER_STUDY: u64 = 1_000_000;
@@ -57,6 +62,7 @@ impl Default for QueueConfig {
             retry_max: Duration::from_secs(60),
             max_jobs_per_study: MAX_JOBS_PER_STUDY,
             limits: crate::limits::Limits::default(),
+            worker_ttl: Duration::from_secs(24 * 3600),
         }
     }
 }
@@ -240,7 +246,17 @@ enum Cmd {
     Fail(String, LeaseKey, String, FailMode, Reply<FailOutcome>),
     Cancel(String, Reply<u64>),
     Extend(String, u64, Reply<ExtendOutcome>),
+    Delete(String, Reply<DeleteOutcome>),
     Reap(Reply<u64>),
+}
+
+/// What `delete` removed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DeleteOutcome {
+    pub jobs: u64,
+    /// Stored inputs no other study uses, removed with it.
+    pub inputs: u64,
+    pub input_bytes: u64,
 }
 
 /// What `extend` did.
@@ -272,6 +288,83 @@ fn options(path: &Path) -> SqliteConnectOptions {
         .synchronous(SqliteSynchronous::Normal)
         .busy_timeout(Duration::from_secs(10))
         .foreign_keys(true)
+        // After a checkpoint the WAL is cut back to 64 MiB rather than left at its peak.
+        .pragma("journal_size_limit", "67108864")
+}
+
+/// What `backup` wrote.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BackupOutcome {
+    pub bytes: u64,
+    pub studies: u64,
+    pub jobs: u64,
+}
+
+/// `coordinator backup`: a consistent copy of the database by `VACUUM INTO` on a
+/// read-only connection, safe while a coordinator serves it (a read transaction; the
+/// writer goes on). The copy is then checked (`PRAGMA integrity_check`) and counted.
+/// An existing `to` is refused, never overwritten.
+pub async fn backup(db: &Path, to: &Path) -> Result<BackupOutcome> {
+    if !db.exists() {
+        return Err(Error::NotFound(format!(
+            "{}: no such database",
+            db.display()
+        )));
+    }
+    if to.exists() {
+        return Err(Error::Conflict(format!(
+            "{}: exists; a backup never overwrites a file",
+            to.display()
+        )));
+    }
+    // Not a read-only connection: VACUUM INTO writes the copy through it. It only
+    // reads the source, in one read transaction.
+    let mut conn = SqliteConnection::connect_with(&options(db).create_if_missing(false)).await?;
+    sqlx::query("VACUUM INTO ?")
+        .bind(to.display().to_string())
+        .execute(&mut conn)
+        .await
+        .map_err(|e| {
+            Error::Transport(format!(
+                "backup of {} into {}: {e}",
+                db.display(),
+                to.display()
+            ))
+        })?;
+    sqlx::Connection::close(conn).await?;
+    // Opened as the coordinator opens a database, which also puts the copy in WAL mode,
+    // so that every command (export, status, serve to restore) reads it as it is.
+    let copy = SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(options(to).create_if_missing(false))
+        .await?;
+    let check: String = sqlx::query_scalar("PRAGMA integrity_check")
+        .fetch_one(&copy)
+        .await?;
+    if check != "ok" {
+        return Err(Error::Transport(format!(
+            "{}: the copy fails its integrity check: {check}",
+            to.display()
+        )));
+    }
+    let studies: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM studies")
+        .fetch_one(&copy)
+        .await?;
+    let jobs: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs")
+        .fetch_one(&copy)
+        .await?;
+    copy.close().await;
+    let bytes = std::fs::metadata(to)
+        .map_err(|e| Error::Io {
+            path: to.display().to_string(),
+            source: e,
+        })?
+        .len();
+    Ok(BackupOutcome {
+        bytes,
+        studies: studies as u64,
+        jobs: jobs as u64,
+    })
 }
 
 impl Queue {
@@ -315,6 +408,8 @@ impl Queue {
             vtime: HashMap::new(),
             stop_rules: HashMap::new(),
             stop_checked: HashMap::new(),
+            housekept: now(),
+            checkpoint_due: false,
         };
         tokio::spawn(writer.run(rx));
         Ok(Queue {
@@ -396,6 +491,11 @@ impl Queue {
     pub async fn cancel(&self, study: &str) -> Result<u64> {
         self.call(|r| Cmd::Cancel(study.into(), r)).await
     }
+    /// Deletes a study that is not active (cancel it first): its jobs, and the stored
+    /// inputs no other study uses.
+    pub async fn delete(&self, study: &str) -> Result<DeleteOutcome> {
+        self.call(|r| Cmd::Delete(study.into(), r)).await
+    }
     /// Returns expired leases to `pending` (or `failed`); returns how many.
     pub async fn reap(&self) -> Result<u64> {
         self.call(Cmd::Reap).await
@@ -449,6 +549,10 @@ struct Writer {
     stop_rules: HashMap<i64, Option<i2s_study::schema::StopWhen>>,
     /// Done samples at the last `stop_when` check.
     stop_checked: HashMap<i64, u64>,
+    /// When the last housekeeping (worker pruning, WAL checkpoint) ran.
+    housekept: f64,
+    /// A WAL checkpoint is due after the current group commits.
+    checkpoint_due: bool,
 }
 
 type Finish = Box<dyn FnOnce(Option<String>) + Send>;
@@ -522,6 +626,14 @@ impl Writer {
             for f in finishes {
                 f(commit_err.clone());
             }
+            if std::mem::take(&mut self.checkpoint_due) {
+                if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(PASSIVE)")
+                    .execute(&mut self.conn)
+                    .await
+                {
+                    tracing::warn!("WAL checkpoint failed: {e}");
+                }
+            }
         }
     }
 
@@ -538,6 +650,7 @@ impl Writer {
             Cmd::Fail(_, _, _, _, r) => finisher(r, e(msg)),
             Cmd::Cancel(_, r) => finisher(r, e(msg)),
             Cmd::Extend(_, _, r) => finisher(r, e(msg)),
+            Cmd::Delete(_, r) => finisher(r, e(msg)),
             Cmd::Reap(r) => finisher(r, e(msg)),
         }
     }
@@ -588,6 +701,10 @@ impl Writer {
             }
             Cmd::Extend(name, n, r) => {
                 let x = self.extend(&name, n).await;
+                finisher(r, x)
+            }
+            Cmd::Delete(name, r) => {
+                let x = self.delete(&name).await;
                 finisher(r, x)
             }
             Cmd::Reap(r) => {
@@ -1389,7 +1506,84 @@ impl Writer {
             tracing::warn!(study = sid, index = idx, "{msg}");
             self.record_failure(sid, idx, &msg, t, false).await?;
         }
+        if t - self.housekept >= HOUSEKEEPING_S.min(self.config.worker_ttl.as_secs_f64()) {
+            self.housekept = t;
+            self.housekeeping(t).await?;
+        }
         Ok(n)
+    }
+
+    /// Every [`HOUSEKEEPING_S`] (or worker TTL, if shorter): workers gone for longer than `worker_ttl` (and holding
+    /// no lease) are removed, and the WAL is checkpointed (PASSIVE: it never waits for
+    /// readers; `journal_size_limit` then keeps the file from staying large).
+    async fn housekeeping(&mut self, t: f64) -> Result<()> {
+        let pruned = sqlx::query(
+            "DELETE FROM workers WHERE last_seen < ?
+             AND NOT EXISTS (SELECT 1 FROM jobs WHERE state = 'leased' AND jobs.worker = workers.id)",
+        )
+        .bind(t - self.config.worker_ttl.as_secs_f64())
+        .execute(&mut self.conn)
+        .await?
+        .rows_affected();
+        if pruned > 0 {
+            tracing::info!(
+                workers = pruned,
+                "pruned workers not seen for the worker TTL"
+            );
+        }
+        // Outside the group's transaction, after its commit (see `run`).
+        self.checkpoint_due = true;
+        Ok(())
+    }
+
+    async fn delete(&mut self, name: &str) -> Result<DeleteOutcome> {
+        let row = sqlx::query("SELECT id, state FROM studies WHERE name = ?")
+            .bind(name)
+            .fetch_optional(&mut self.conn)
+            .await?
+            .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
+        let sid: i64 = row.get(0);
+        let state: String = row.get(1);
+        if state == StudyState::Active.as_str() {
+            return Err(Error::Conflict(format!(
+                "study `{name}` is active: cancel it first (`coordinator cancel {name}`), \
+                 then delete it"
+            )));
+        }
+        // One transaction with the rest of the writer's group: all of it or nothing.
+        let jobs = sqlx::query("DELETE FROM jobs WHERE study_id = ?")
+            .bind(sid)
+            .execute(&mut self.conn)
+            .await?
+            .rows_affected();
+        // The dashboard's per-study tables (migration 0003) go with it.
+        for table in ["study_inputs", "study_state_counts", "study_workers"] {
+            sqlx::query(&format!("DELETE FROM {table} WHERE study_id = ?"))
+                .bind(sid)
+                .execute(&mut self.conn)
+                .await?;
+        }
+        sqlx::query("DELETE FROM studies WHERE id = ?")
+            .bind(sid)
+            .execute(&mut self.conn)
+            .await?;
+        let gone = sqlx::query(
+            "DELETE FROM inputs WHERE sha256 NOT IN (SELECT sha256 FROM study_inputs) RETURNING size",
+        )
+        .fetch_all(&mut self.conn)
+        .await?;
+        self.studies.remove(&sid);
+        self.baselines.retain(|k, _| k.0 != sid);
+        self.vtime.remove(&sid);
+        self.stop_rules.remove(&sid);
+        self.stop_checked.remove(&sid);
+        let out = DeleteOutcome {
+            jobs,
+            inputs: gone.len() as u64,
+            input_bytes: gone.iter().map(|r| r.get::<i64, _>(0) as u64).sum(),
+        };
+        tracing::info!(study = name, ?out, "study deleted");
+        Ok(out)
     }
 
     async fn maybe_finish(&mut self, sid: i64, t: f64) -> Result<()> {

@@ -491,6 +491,19 @@ impl Coordinator for Service {
         let n = self.queue.cancel(&req.into_inner().study).await?;
         Ok(Response::new(pb::CancelStudyResponse { cancelled_jobs: n }))
     }
+
+    async fn delete_study(
+        &self,
+        req: Request<pb::DeleteStudyRequest>,
+    ) -> std::result::Result<Response<pb::DeleteStudyResponse>, Status> {
+        require(&req, Role::Client, "DeleteStudy")?;
+        let o = self.queue.delete(&req.into_inner().study).await?;
+        Ok(Response::new(pb::DeleteStudyResponse {
+            jobs: o.jobs,
+            inputs: o.inputs,
+            input_bytes: o.input_bytes,
+        }))
+    }
 }
 
 /// A running server.

@@ -171,6 +171,75 @@ pub fn job_count(spec: &StudySpec) -> u64 {
 /// Reads a study file and every input it names (relative to the file's folder).
 /// Errors name the file, field and path; nothing is written anywhere.
 pub fn read_study_file(path: &Path) -> Result<(String, BTreeMap<String, Vec<u8>>)> {
+    read_study_file_within(path, &InputPolicy::anywhere())
+}
+
+/// Which local files a study may name when its inputs are sent to a coordinator
+/// (whose clients can download them): by default only files inside the study file's
+/// folder, after resolving `..` and symbolic links, plus any `roots`. An absolute path,
+/// a `../..` or a symbolic link that leads elsewhere is refused unless `anywhere`.
+#[derive(Debug, Clone, Default)]
+pub struct InputPolicy {
+    /// Further folders inputs may lie in (`--input-root`).
+    pub roots: Vec<std::path::PathBuf>,
+    /// Accept any path (`--allow-outside-paths`).
+    pub anywhere: bool,
+}
+
+impl InputPolicy {
+    /// No restriction (a local `run`, whose inputs stay on this machine).
+    pub fn anywhere() -> Self {
+        InputPolicy {
+            roots: Vec::new(),
+            anywhere: true,
+        }
+    }
+
+    /// Refuses `resolved` (the path `p` of `field` as written) unless it lies in the
+    /// study's folder `dir` or a root.
+    fn check(&self, file: &str, field: &str, p: &Path, dir: &Path, resolved: &Path) -> Result<()> {
+        if self.anywhere {
+            return Ok(());
+        }
+        let canon = |q: &Path| std::fs::canonicalize(q).map_err(|e| Error::io(q.to_path_buf(), e));
+        let real = canon(resolved)?;
+        let mut allowed = vec![canon(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        })?];
+        for r in &self.roots {
+            allowed.push(canon(r)?);
+        }
+        if allowed.iter().any(|a| real.starts_with(a)) {
+            return Ok(());
+        }
+        Err(spec_err(
+            file,
+            field,
+            format!("{:?}", p.display().to_string()),
+            &format!(
+                "resolves to {}, outside the study's folder {}{}: its content would be \
+                 uploaded to the coordinator, where its clients can download it. Move the \
+                 file into the study's folder, name a folder it may come from with \
+                 --input-root, or pass --allow-outside-paths",
+                real.display(),
+                allowed[0].display(),
+                if allowed.len() > 1 {
+                    " and the --input-root folders"
+                } else {
+                    ""
+                }
+            ),
+        ))
+    }
+}
+
+/// [`read_study_file`], refusing inputs outside what `policy` allows.
+pub fn read_study_file_within(
+    path: &Path,
+    policy: &InputPolicy,
+) -> Result<(String, BTreeMap<String, Vec<u8>>)> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path.to_path_buf(), e))?;
     let spec = parse_spec(&text, &file)?;
@@ -202,6 +271,11 @@ pub fn read_study_file(path: &Path) -> Result<(String, BTreeMap<String, Vec<u8>>
         } else {
             dir.join(p)
         };
+        if !resolved.exists() {
+            // Reported below with the field, as before.
+        } else {
+            policy.check(&file, &field, p, dir, &resolved)?;
+        }
         let bytes = std::fs::read(&resolved).map_err(|e| {
             spec_err(
                 &file,
@@ -469,6 +543,50 @@ pub fn canonical_json(v: &Value) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Issue 15: a study sent to a coordinator names only files in its folder (or an
+    /// --input-root): an absolute path, `..` and a symbolic link leading out are refused.
+    #[test]
+    fn inputs_outside_the_study_folder_are_refused_unless_allowed() {
+        let tmp = tempfile::tempdir().unwrap();
+        let study_dir = tmp.path().join("study");
+        let outside = tmp.path().join("secret");
+        std::fs::create_dir_all(study_dir.join("trials")).unwrap();
+        std::fs::create_dir_all(&outside).unwrap();
+        std::fs::write(study_dir.join("trials/walk.c3d"), b"walk").unwrap();
+        std::fs::write(outside.join("passwd"), b"root:x:0:0").unwrap();
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(outside.join("passwd"), study_dir.join("link.c3d")).unwrap();
+        let spec = |trial: &str| {
+            let f = study_dir.join("s.toml");
+            std::fs::write(&f, BASE.replace("\"walk.c3d\"", &format!("{:?}", trial))).unwrap();
+            f
+        };
+        let confined = InputPolicy::default();
+        let f = spec("trials/walk.c3d");
+        read_study_file_within(&f, &confined).unwrap();
+        let abs = outside.join("passwd").display().to_string();
+        let mut refused = vec!["../secret/passwd", abs.as_str()];
+        if cfg!(unix) {
+            refused.push("link.c3d");
+        }
+        for bad in refused {
+            let f = spec(bad);
+            let e = read_study_file_within(&f, &confined)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("trials[0]") && e.contains("outside the study's folder"),
+                "{bad}: {e}"
+            );
+            read_study_file_within(&f, &InputPolicy::anywhere()).unwrap();
+            let rooted = InputPolicy {
+                roots: vec![outside.clone()],
+                anywhere: false,
+            };
+            read_study_file_within(&f, &rooted).unwrap();
+        }
+    }
 
     const BASE: &str = r#"
 name = "t"
