@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use i2s_worker::client::WorkerConfig;
 use i2s_worker::executor::{Executor, JobInput, JobOutput};
 
-use crate::queue::{QueueConfig, StudyState};
+use crate::queue::QueueConfig;
 use crate::server;
 use crate::spec;
 use crate::Result;
@@ -78,7 +78,7 @@ pub async fn bench_one(
     }
     loop {
         let s = srv.queue.status(Some("bench")).await?;
-        if s[0].state != StudyState::Active {
+        if !s[0].state.is_open() {
             break;
         }
         tokio::time::sleep(Duration::from_millis(2)).await;

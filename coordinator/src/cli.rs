@@ -97,9 +97,7 @@ impl Progress {
                 ));
             }
             None => {
-                if self.last_plain.elapsed() >= Duration::from_secs(2)
-                    || s.state != StudyState::Active
-                {
+                if self.last_plain.elapsed() >= Duration::from_secs(2) || !s.state.is_open() {
                     eprintln!("{}", status_line(s));
                     self.last_plain = Instant::now();
                 }
@@ -241,7 +239,7 @@ pub async fn run_with_http(
         // yet at the first lines.
         s.live_workers_for_kind = None;
         progress.update(&s);
-        if s.state != StudyState::Active {
+        if !s.state.is_open() {
             break s;
         }
         tokio::select! {
@@ -464,7 +462,7 @@ pub async fn watch(src: &Source, study: &str) -> Result<StudyInfo> {
                 .next()
                 .ok_or_else(|| Error::NotFound(study.into()))?;
             p.update(&s);
-            if s.state != StudyState::Active {
+            if !s.state.is_open() {
                 p.finish();
                 return Ok(s);
             }

@@ -27,7 +27,7 @@ use tokio::sync::{mpsc, oneshot};
 
 pub use i2s_study::job::{ExportRow, JobState, StudyState};
 
-use crate::spec::{enumerate, PreparedStudy};
+use crate::spec::PreparedStudy;
 use crate::{Error, Result};
 
 /// Queue timing settings.
@@ -184,7 +184,16 @@ pub struct SubmitOutcome {
     pub hash: String,
     pub job_count: u64,
     pub created: bool,
+    /// Stored as `enumerating`: its jobs are being stored in chunks.
+    pub enumerating: bool,
 }
+
+/// A study of up to this many jobs is stored in its submission's transaction; a larger
+/// one is `enumerating` while its jobs are stored in chunks of this size, each its own
+/// transaction, built off the writer: memory stays bounded by a chunk, and the
+/// coordinator answers heartbeats between chunks. A coordinator that stops mid-way
+/// resumes at the next start, from the last stored chunk.
+pub const ENUMERATE_CHUNK: u64 = 10_000;
 
 /// Progress of one study.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -247,6 +256,9 @@ enum Cmd {
     Cancel(String, Reply<u64>),
     Extend(String, u64, Reply<ExtendOutcome>),
     Delete(String, Reply<DeleteOutcome>),
+    EnumNext(i64, Reply<Option<u64>>),
+    EnumChunk(i64, Vec<i2s_study::schema::JobDef>, Reply<bool>),
+    EnumDone(i64, Reply<()>),
     Reap(Reply<u64>),
 }
 
@@ -412,11 +424,23 @@ impl Queue {
             checkpoint_due: false,
         };
         tokio::spawn(writer.run(rx));
-        Ok(Queue {
+        let q = Queue {
             tx,
             read,
             path: path.display().to_string(),
-        })
+        };
+        // Studies whose enumeration a stop interrupted go on from their last chunk.
+        let open: Vec<(i64, String, String)> = sqlx::query_as(
+            "SELECT id, name, spec_json FROM studies WHERE state = 'enumerating' ORDER BY id",
+        )
+        .fetch_all(&q.read)
+        .await?;
+        for (sid, name, spec_json) in open {
+            let spec = crate::spec::study_spec_from_stored(&spec_json, &name)?;
+            tracing::info!(study = %name, "resuming the enumeration of its jobs");
+            q.spawn_enumeration(sid, spec);
+        }
+        Ok(q)
     }
 
     /// Path of the database file.
@@ -433,9 +457,56 @@ impl Queue {
         rx.await.map_err(|_| Error::ShuttingDown)?
     }
 
-    /// Stores a prepared study (or attaches to the identical existing one).
+    /// Stores a prepared study (or attaches to the identical existing one). A large
+    /// one comes back `enumerating`; its jobs are then stored in the background
+    /// ([`ENUMERATE_CHUNK`]).
     pub async fn submit(&self, study: PreparedStudy) -> Result<SubmitOutcome> {
-        self.call(|r| Cmd::Submit(Box::new(study), r)).await
+        let spec = study.spec.clone();
+        let o = self.call(|r| Cmd::Submit(Box::new(study), r)).await?;
+        if o.enumerating {
+            self.spawn_enumeration(o.study_id, spec);
+        }
+        Ok(o)
+    }
+
+    fn spawn_enumeration(&self, sid: i64, spec: i2s_study::schema::StudySpec) {
+        let q = self.clone();
+        tokio::spawn(async move {
+            if let Err(e) = q.enumerate_study(sid, Arc::new(spec)).await {
+                tracing::error!(
+                    study = sid,
+                    "enumeration stopped: {e}; it resumes when the coordinator starts again"
+                );
+            }
+        });
+    }
+
+    /// Stores the jobs of an enumerating study chunk by chunk, each chunk built on the
+    /// blocking pool, then makes it active.
+    async fn enumerate_study(
+        &self,
+        sid: i64,
+        spec: Arc<i2s_study::schema::StudySpec>,
+    ) -> Result<()> {
+        let total = crate::spec::job_count(&spec);
+        let Some(mut next) = self.call(|r| Cmd::EnumNext(sid, r)).await? else {
+            return Ok(());
+        };
+        while next < total {
+            let end = (next + ENUMERATE_CHUNK).min(total);
+            let s = spec.clone();
+            let jobs =
+                tokio::task::spawn_blocking(move || crate::spec::enumerate_range(&s, next..end))
+                    .await
+                    .map_err(|e| Error::Transport(format!("enumeration task: {e}")))?;
+            if !self.call(|r| Cmd::EnumChunk(sid, jobs, r)).await? {
+                return Ok(());
+            }
+            next = end;
+        }
+        self.call(|r| Cmd::EnumDone(sid, r)).await?;
+        tracing::info!(study = sid, jobs = total, "study enumerated");
+        Ok(())
     }
     /// Records a worker.
     /// Registers a worker with the study kinds it runs (empty: any); the queue leases it
@@ -651,6 +722,9 @@ impl Writer {
             Cmd::Cancel(_, r) => finisher(r, e(msg)),
             Cmd::Extend(_, _, r) => finisher(r, e(msg)),
             Cmd::Delete(_, r) => finisher(r, e(msg)),
+            Cmd::EnumNext(_, r) => finisher(r, e(msg)),
+            Cmd::EnumChunk(_, _, r) => finisher(r, e(msg)),
+            Cmd::EnumDone(_, r) => finisher(r, e(msg)),
             Cmd::Reap(r) => finisher(r, e(msg)),
         }
     }
@@ -707,6 +781,18 @@ impl Writer {
                 let x = self.delete(&name).await;
                 finisher(r, x)
             }
+            Cmd::EnumNext(sid, r) => {
+                let x = self.enum_next(sid).await;
+                finisher(r, x)
+            }
+            Cmd::EnumChunk(sid, jobs, r) => {
+                let x = self.enum_chunk(sid, jobs).await;
+                finisher(r, x)
+            }
+            Cmd::EnumDone(sid, r) => {
+                let x = self.enum_done(sid).await;
+                finisher(r, x)
+            }
             Cmd::Reap(r) => {
                 let x = self.reap().await;
                 finisher(r, x)
@@ -739,6 +825,7 @@ impl Writer {
                     hash,
                     job_count: count as u64,
                     created: false,
+                    enumerating: false,
                 });
             }
             return Err(Error::Conflict(format!(
@@ -751,9 +838,10 @@ impl Writer {
             )));
         }
         let t = now();
+        let chunked = p.job_count > ENUMERATE_CHUNK;
         let id: i64 = sqlx::query(
             "INSERT INTO studies (name, spec_hash, spec_json, spec_toml, kind, priority, max_attempts, state, job_count, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, 'active', ?, ?) RETURNING id",
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&p.spec.name)
         .bind(&p.hash)
@@ -762,6 +850,11 @@ impl Writer {
         .bind(p.spec.kind.as_str())
         .bind(p.spec.priority as i64)
         .bind(p.spec.max_attempts as i64)
+        .bind(if chunked {
+            StudyState::Enumerating.as_str()
+        } else {
+            StudyState::Active.as_str()
+        })
         .bind(p.job_count as i64)
         .bind(t)
         .fetch_one(&mut self.conn)
@@ -783,16 +876,59 @@ impl Writer {
                 .execute(&mut self.conn)
                 .await?;
         }
-        let jobs = enumerate(&p.spec);
-        self.insert_jobs(id, &jobs).await?;
-        tracing::info!(study = %p.spec.name, jobs = jobs.len(), hash = %&p.hash[..12], "study submitted");
+        if !chunked {
+            let jobs = crate::spec::enumerate(&p.spec);
+            self.insert_jobs(id, &jobs).await?;
+        }
+        tracing::info!(study = %p.spec.name, jobs = p.job_count, chunked, hash = %&p.hash[..12], "study submitted");
         Ok(SubmitOutcome {
             study_id: id,
             name: p.spec.name.clone(),
             hash: p.hash.clone(),
-            job_count: jobs.len() as u64,
+            job_count: p.job_count,
             created: true,
+            enumerating: chunked,
         })
+    }
+
+    /// The next index to store of an enumerating study; `None` when it is not (any
+    /// more) enumerating: cancelled or deleted meanwhile.
+    async fn enum_next(&mut self, sid: i64) -> Result<Option<u64>> {
+        let state: Option<String> = sqlx::query_scalar("SELECT state FROM studies WHERE id = ?")
+            .bind(sid)
+            .fetch_optional(&mut self.conn)
+            .await?;
+        if state.as_deref() != Some(StudyState::Enumerating.as_str()) {
+            return Ok(None);
+        }
+        let next: i64 =
+            sqlx::query_scalar("SELECT COALESCE(MAX(idx) + 1, 0) FROM jobs WHERE study_id = ?")
+                .bind(sid)
+                .fetch_one(&mut self.conn)
+                .await?;
+        Ok(Some(next as u64))
+    }
+
+    /// Stores one chunk that starts where the stored jobs end (a chunk sent twice, e.g.
+    /// by a driver racing a restart, is skipped); false when the study stopped
+    /// enumerating.
+    async fn enum_chunk(&mut self, sid: i64, jobs: Vec<i2s_study::schema::JobDef>) -> Result<bool> {
+        let Some(next) = self.enum_next(sid).await? else {
+            return Ok(false);
+        };
+        if jobs.first().map(|j| j.index) == Some(next) {
+            self.insert_jobs(sid, &jobs).await?;
+        }
+        Ok(true)
+    }
+
+    /// All jobs stored: the study becomes active (or finished, if nothing is left).
+    async fn enum_done(&mut self, sid: i64) -> Result<()> {
+        sqlx::query("UPDATE studies SET state = 'active' WHERE id = ? AND state = 'enumerating'")
+            .bind(sid)
+            .execute(&mut self.conn)
+            .await?;
+        self.maybe_finish(sid, now()).await
     }
 
     /// Inserts enumerated jobs (waiting for their baseline, or pending).
@@ -838,11 +974,15 @@ impl Writer {
         let job_count = row.get::<i64, _>(2) as u64;
         let ext = crate::spec::extend_monte_carlo(&spec_json, name, n_new)?;
         let (old_n, hash) = (ext.old_n, ext.hash);
-        let new: Vec<_> = ext
-            .jobs
-            .into_iter()
-            .filter(|j| j.index >= job_count)
-            .collect();
+        let total = crate::spec::job_count(&ext.spec);
+        if total > self.config.max_jobs_per_study {
+            return Err(Error::Limit(format!(
+                "study `{name}`: extended to {total} jobs, more than this coordinator's \
+                 max_jobs_per_study = {} (`--max-jobs-per-study`); nothing was changed",
+                self.config.max_jobs_per_study
+            )));
+        }
+        let new = crate::spec::enumerate_range(&ext.spec, job_count..total);
         self.insert_jobs(id, &new).await?;
         // New samples whose baseline is already done are ready; one whose baseline
         // failed fails as the study's other dependents did.
@@ -1621,7 +1761,7 @@ impl Writer {
         .execute(&mut self.conn)
         .await?
         .rows_affected();
-        sqlx::query("UPDATE studies SET state = 'cancelled', finished_at = ? WHERE id = ? AND state = 'active'")
+        sqlx::query("UPDATE studies SET state = 'cancelled', finished_at = ? WHERE id = ? AND state IN ('active', 'enumerating')")
             .bind(t)
             .bind(sid)
             .execute(&mut self.conn)

@@ -459,7 +459,7 @@ impl Coordinator for Service {
                         return;
                     }
                 };
-                let finished = s.iter().all(|i| i.state != StudyState::Active);
+                let finished = s.iter().all(|i| !i.state.is_open());
                 let msg = pb::StudyStatus {
                     studies: s.iter().map(info_to_pb).collect(),
                 };

@@ -120,6 +120,9 @@ impl std::fmt::Display for JobState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StudyState {
+    /// A large study whose jobs are still being stored, in chunks; its jobs are leased
+    /// once it is complete (then `active`).
+    Enumerating,
     /// Has unfinished jobs.
     Active,
     /// Every job done or failed.
@@ -132,10 +135,16 @@ impl StudyState {
     /// The name stored in the database and shown to users.
     pub fn as_str(self) -> &'static str {
         match self {
+            StudyState::Enumerating => "enumerating",
             StudyState::Active => "active",
             StudyState::Finished => "finished",
             StudyState::Cancelled => "cancelled",
         }
+    }
+
+    /// Not finished or cancelled yet (enumerating or active).
+    pub fn is_open(self) -> bool {
+        matches!(self, StudyState::Enumerating | StudyState::Active)
     }
 
     /// The state of a stored name; an error names the value.

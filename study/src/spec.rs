@@ -160,7 +160,17 @@ impl<I, P> crate::schema::Spec<I, P> {
 /// Enumerates a validated spec into jobs (the kind's enumeration). Deterministic:
 /// depends only on the spec.
 pub fn enumerate(spec: &StudySpec) -> Vec<JobDef> {
-    spec.kind().map(|k| k.enumerate(spec)).unwrap_or_default()
+    enumerate_range(spec, 0..job_count(spec))
+}
+
+/// The jobs with indexes in `range` (clipped to the study), built without the others.
+pub fn enumerate_range(spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+    spec.kind()
+        .map(|k| {
+            let end = range.end.min(k.job_count(spec));
+            k.jobs(spec, range.start.min(end)..end)
+        })
+        .unwrap_or_default()
 }
 
 /// Number of jobs a validated spec enumerates to, without building them.
@@ -485,8 +495,8 @@ pub struct ExtendedSpec {
     pub normalized: Value,
     pub hash: String,
     pub old_n: u64,
-    /// Every job of the extended study (the caller keeps those it has not stored).
-    pub jobs: Vec<JobDef>,
+    /// The extended study, to enumerate its new jobs ([`enumerate_range`]).
+    pub spec: StudySpec,
 }
 
 /// Raises N of the stored Monte Carlo spec `spec_json` (study `name`) to `n`. Samples are
@@ -510,10 +520,26 @@ pub fn extend_monte_carlo(spec_json: &str, name: &str, n: u64) -> Result<Extende
     mc.n = n;
     let normalized =
         serde_json::to_value(&stored).map_err(|e| Error::Spec(format!("study `{name}`: {e}")))?;
-    // The enumeration reads the kind, seed and sample space; the inputs only by name.
+    Ok(ExtendedSpec {
+        hash: spec_hash(&normalized),
+        normalized,
+        old_n,
+        spec: stored_study_spec(&stored, name)?,
+    })
+}
+
+/// The study of a stored spec (`spec_json` of the queue), as far as enumerating its
+/// jobs needs it: kind, seed and sample space; the inputs only by name.
+pub fn study_spec_from_stored(spec_json: &str, name: &str) -> Result<StudySpec> {
+    let stored: StoredSpec = serde_json::from_str(spec_json)
+        .map_err(|e| Error::Spec(format!("study `{name}`: stored spec: {e}")))?;
+    stored_study_spec(&stored, name)
+}
+
+fn stored_study_spec(stored: &StoredSpec, name: &str) -> Result<StudySpec> {
     let names =
         |v: &[crate::schema::StoredInput]| v.iter().map(|i| i.name.clone().into()).collect();
-    let spec = StudySpec {
+    Ok(StudySpec {
         name: stored.name.clone(),
         seed: stored.seed,
         kind: stored.kind.clone(),
@@ -526,12 +552,6 @@ pub fn extend_monte_carlo(spec_json: &str, name: &str, n: u64) -> Result<Extende
         monte_carlo: stored.monte_carlo.clone(),
         pipeline: serde_json::from_value(Value::Object(stored.pipeline.clone()))
             .map_err(|e| Error::Spec(format!("study `{name}`: stored [pipeline]: {e}")))?,
-    };
-    Ok(ExtendedSpec {
-        hash: spec_hash(&normalized),
-        normalized,
-        old_n,
-        jobs: enumerate(&spec),
     })
 }
 

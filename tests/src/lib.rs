@@ -214,7 +214,7 @@ pub async fn wait_finished(
     let t0 = std::time::Instant::now();
     loop {
         let s = q.status(Some(name)).await.unwrap().remove(0);
-        if s.state != StudyState::Active {
+        if !s.state.is_open() {
             return s;
         }
         assert!(

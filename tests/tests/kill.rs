@@ -204,7 +204,7 @@ async fn killed_coordinator_resumes_without_rerunning_done_jobs() {
     let t0 = Instant::now();
     loop {
         let s = queue::status(&pool, Some("kc")).await.unwrap().remove(0);
-        if s.state != StudyState::Active {
+        if !s.state.is_open() {
             break;
         }
         assert!(

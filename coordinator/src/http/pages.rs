@@ -209,7 +209,7 @@ pub(crate) fn study(d: &StudyDetail, report_html: Option<&str>, allow_cancel: bo
         "<section><h2>Report</h2><div id=\"report\">{}</div></section>",
         report_html.unwrap_or("<p class=\"pending\">computing the report…</p>")
     );
-    if allow_cancel && s.state == StudyState::Active {
+    if allow_cancel && s.state.is_open() {
         let _ = write!(
             b,
             "<section class=\"danger\"><h2>Cancel</h2><form method=\"post\" action=\"/studies/{p}/cancel\" \

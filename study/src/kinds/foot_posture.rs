@@ -68,8 +68,8 @@ impl Kind for FootPosture {
         spec::validate_setting_axes(spec, g, file, &OFFSET_AXES)
     }
 
-    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
-        spec::baseline_then_grid(spec)
+    fn jobs(&self, spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+        spec::baseline_then_grid(spec, range)
     }
 
     fn job_count(&self, spec: &StudySpec) -> u64 {

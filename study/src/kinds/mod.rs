@@ -40,9 +40,10 @@ pub trait Kind: Sync {
     /// The kind's checks of a parsed spec (its sample space); errors name file, field
     /// and value.
     fn validate(&self, spec: &StudySpec, file: &str) -> Result<()>;
-    /// The jobs of a validated spec, in index order (the baseline first if any).
-    /// Deterministic: depends only on the spec.
-    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef>;
+    /// The jobs with indexes in `range` of a validated spec, in index order (the
+    /// baseline, index 0, first if any). Deterministic: job k depends only on the spec
+    /// and k, so a study can be enumerated in chunks of bounded memory.
+    fn jobs(&self, spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef>;
     /// Number of jobs [`Kind::enumerate`] gives, without building them.
     fn job_count(&self, spec: &StudySpec) -> u64;
     /// Runs one job with its settings (the study's `[pipeline]` and the job's setting
@@ -195,7 +196,7 @@ mod tests {
             let spec = crate::spec::parse_spec(k.example_toml(), "example.toml")
                 .unwrap_or_else(|e| panic!("{}: {e}", k.name()));
             assert_eq!(spec.kind, k.name());
-            let jobs = k.enumerate(&spec);
+            let jobs = k.jobs(&spec, 0..k.job_count(&spec));
             assert_eq!(jobs.len() as u64, k.job_count(&spec), "{}", k.name());
             assert!(!jobs.is_empty());
             assert_eq!(jobs[0].baseline, k.has_baseline(), "{}", k.name());

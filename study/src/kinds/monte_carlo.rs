@@ -90,28 +90,16 @@ impl Kind for MonteCarlo {
         Ok(())
     }
 
-    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
-        let mut jobs = vec![spec::job_def(
-            spec,
-            0,
-            json!({ "baseline": true }),
-            None,
-            true,
-        )];
-        let Some(mc) = spec.monte_carlo.as_ref() else {
-            return jobs;
-        };
-        for _ in 0..mc.n {
-            let index = jobs.len() as u64;
-            jobs.push(spec::job_def(
-                spec,
-                index,
-                sample_params(spec, index),
-                Some(0),
-                false,
-            ));
-        }
-        jobs
+    fn jobs(&self, spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+        range
+            .map(|index| {
+                if index == 0 {
+                    spec::job_def(spec, 0, json!({ "baseline": true }), None, true)
+                } else {
+                    spec::job_def(spec, index, sample_params(spec, index), Some(0), false)
+                }
+            })
+            .collect()
     }
 
     fn job_count(&self, spec: &StudySpec) -> u64 {

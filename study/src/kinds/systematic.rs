@@ -83,8 +83,8 @@ impl Kind for Systematic {
         Ok(())
     }
 
-    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
-        spec::baseline_then_grid(spec)
+    fn jobs(&self, spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+        spec::baseline_then_grid(spec, range)
     }
 
     fn report(&self, rows: &[crate::job::ExportRow]) -> String {

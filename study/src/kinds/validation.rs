@@ -64,24 +64,23 @@ impl Kind for Validation {
         Ok(())
     }
 
-    fn enumerate(&self, spec: &StudySpec) -> Vec<JobDef> {
-        let points = spec::grid_points(spec);
-        let mut jobs = Vec::new();
-        for t in 0..spec.trials.len() {
-            for p in &points {
-                let mut m = p.clone();
-                m.insert("trial".into(), json!(t as f64));
-                let index = jobs.len() as u64;
-                jobs.push(spec::job_def(
+    /// Trial-major: job `t · points + p` is grid point p on trial t.
+    fn jobs(&self, spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+        let grid = spec::GridIndex::new(spec);
+        let points = spec::grid_size(spec).max(1);
+        range
+            .map(|index| {
+                let mut m = grid.point(index % points);
+                m.insert("trial".into(), json!((index / points) as f64));
+                spec::job_def(
                     spec,
                     index,
                     Value::Object(m.into_iter().collect()),
                     None,
                     false,
-                ));
-            }
-        }
-        jobs
+                )
+            })
+            .collect()
     }
 
     fn job_count(&self, spec: &StudySpec) -> u64 {
