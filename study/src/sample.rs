@@ -66,12 +66,16 @@ pub(crate) fn validate_monte_carlo(spec: &StudySpec, file: &str) -> Result<()> {
         let field = format!("monte_carlo.params.{name}");
         match d {
             Distribution::Uniform { min, max } => {
-                if !(min.is_finite() && max.is_finite() && min <= max) {
+                // The width too: rand's inclusive uniform scales `max − min` by
+                // 1 / (1 − ε), which must stay finite (else the first draw panics).
+                let width = max - min;
+                let drawable = width.is_finite() && (width / (1.0 - f64::EPSILON)).is_finite();
+                if !(min.is_finite() && max.is_finite() && min <= max && drawable) {
                     return Err(spec_err(
                         file,
                         &field,
                         format!("uniform [{min}, {max}]"),
-                        "needs finite min ≤ max",
+                        "needs finite min ≤ max (and a finite max − min)",
                     ));
                 }
             }
@@ -223,8 +227,30 @@ pub(crate) fn scalar_json(v: &toml::Value) -> std::result::Result<Value, String>
     }
 }
 
-/// Number of grid values an axis has (validated).
+/// The values of a grid axis (validated).
 pub(crate) fn axis_values(a: &Axis, file: &str, i: usize) -> Result<Vec<Value>> {
+    let n = axis_len(a, file, i)?;
+    if let Some(values) = &a.values {
+        let field = format!("grid.axis[{i}] ({}).values", a.name);
+        return values
+            .iter()
+            .map(|v| scalar_json(v).map_err(|why| spec_err(file, &field, v, &why)))
+            .collect();
+    }
+    let (min, step) = (a.min.unwrap_or(0.0), a.step.unwrap_or(1.0));
+    Ok((0..n)
+        .map(|k| {
+            // Round to 1e-9 so 2.5-steps print as 2.5, not 2.4999999.
+            let v = min + k as f64 * step;
+            json!((v * 1e9).round() / 1e9)
+        })
+        .collect())
+}
+
+/// Number of grid values an axis has, with the checks of [`axis_values`] but without
+/// building the values: a refused 5-million-value range costs nothing (it took 150 MB
+/// and a few tenths of a second, for a 1 KB study file, to count before).
+pub(crate) fn axis_len(a: &Axis, file: &str, i: usize) -> Result<u64> {
     let field = |f: &str| format!("grid.axis[{i}] ({}).{f}", a.name);
     if let Some(values) = &a.values {
         if a.min.is_some() || a.max.is_some() || a.step.is_some() {
@@ -238,10 +264,10 @@ pub(crate) fn axis_values(a: &Axis, file: &str, i: usize) -> Result<Vec<Value>> 
         if values.is_empty() {
             return Err(spec_err(file, &field("values"), "[]", "empty grid axis"));
         }
-        return values
-            .iter()
-            .map(|v| scalar_json(v).map_err(|why| spec_err(file, &field("values"), v, &why)))
-            .collect();
+        for v in values {
+            scalar_json(v).map_err(|why| spec_err(file, &field("values"), v, &why))?;
+        }
+        return Ok(values.len() as u64);
     }
     let (Some(min), Some(max), Some(step)) = (a.min, a.max, a.step) else {
         return Err(spec_err(
@@ -267,8 +293,10 @@ pub(crate) fn axis_values(a: &Axis, file: &str, i: usize) -> Result<Vec<Value>> 
             &format!("empty grid: max < min = {min}"),
         ));
     }
-    let n = ((max - min) / step + 1e-9).floor() as u64 + 1;
-    if n > 10_000_000 {
+    // Counted in f64 first: `(1e308 - -1e308) / step` is infinite, and an infinite or
+    // huge count cast to u64 saturates (then `+ 1` overflows).
+    let steps = ((max - min) / step + 1e-9).floor();
+    if !(steps.is_finite() && steps < 10_000_000.0) {
         return Err(spec_err(
             file,
             &field("step"),
@@ -276,13 +304,7 @@ pub(crate) fn axis_values(a: &Axis, file: &str, i: usize) -> Result<Vec<Value>> 
             "gives more than 10 million values",
         ));
     }
-    Ok((0..n)
-        .map(|k| {
-            // Round to 1e-9 so 2.5-steps print as 2.5, not 2.4999999.
-            let v = min + k as f64 * step;
-            json!((v * 1e9).round() / 1e9)
-        })
-        .collect())
+    Ok(steps as u64 + 1)
 }
 
 pub(crate) fn validate_grid(g: &Grid, file: &str) -> Result<()> {
@@ -313,7 +335,7 @@ pub(crate) fn validate_grid(g: &Grid, file: &str) -> Result<()> {
                 "appears twice",
             ));
         }
-        total = total.saturating_mul(axis_values(a, file, i)?.len() as u64);
+        total = total.saturating_mul(axis_len(a, file, i)?);
     }
     if total > 10_000_000 {
         return Err(spec_err(
@@ -360,6 +382,8 @@ pub fn is_baseline(params: &Value) -> bool {
 }
 
 /// The points of the spec's grid (first axis slowest); one empty point without a grid.
+/// Built all at once: the reference that [`GridIndex`] is tested against.
+#[cfg(test)]
 pub(crate) fn grid_points(spec: &StudySpec) -> Vec<BTreeMap<String, Value>> {
     match &spec.grid {
         Some(g) => {
@@ -383,28 +407,72 @@ pub(crate) fn grid_size(spec: &StudySpec) -> u64 {
             g.axis
                 .iter()
                 .enumerate()
-                .map(|(i, a)| axis_values(a, "", i).map(|v| v.len() as u64).unwrap_or(0))
+                .map(|(i, a)| axis_len(a, "", i).unwrap_or(0))
                 .product::<u64>()
         })
         .unwrap_or(1)
 }
 
-/// A baseline job (index 0), then one job per grid point depending on it.
-pub(crate) fn baseline_then_grid(spec: &StudySpec) -> Vec<JobDef> {
-    let mut jobs = vec![job_def(spec, 0, json!({ "baseline": true }), None, true)];
-    for p in grid_points(spec) {
-        let index = jobs.len() as u64;
-        jobs.push(job_def(
-            spec,
-            index,
-            Value::Object(p.into_iter().collect()),
-            Some(0),
-            false,
-        ));
-    }
-    jobs
+/// The spec's grid, addressed by point number (first axis slowest, as
+/// [`grid_points`]), without building the other points.
+pub(crate) struct GridIndex {
+    axes: Vec<(String, Vec<Value>)>,
 }
 
+impl GridIndex {
+    pub(crate) fn new(spec: &StudySpec) -> Self {
+        GridIndex {
+            axes: spec
+                .grid
+                .as_ref()
+                .map(|g| {
+                    g.axis
+                        .iter()
+                        .enumerate()
+                        .map(|(i, a)| (a.name.clone(), axis_values(a, "", i).unwrap_or_default()))
+                        .collect()
+                })
+                .unwrap_or_default(),
+        }
+    }
+
+    /// Point `k` (mixed radix: the last axis fastest).
+    pub(crate) fn point(&self, mut k: u64) -> BTreeMap<String, Value> {
+        let mut m = BTreeMap::new();
+        for (name, values) in self.axes.iter().rev() {
+            let n = values.len().max(1) as u64;
+            if let Some(v) = values.get((k % n) as usize) {
+                m.insert(name.clone(), v.clone());
+            }
+            k /= n;
+        }
+        m
+    }
+}
+
+/// A baseline job (index 0), then one job per grid point depending on it: the jobs
+/// with indexes in `range`.
+pub(crate) fn baseline_then_grid(spec: &StudySpec, range: std::ops::Range<u64>) -> Vec<JobDef> {
+    let grid = GridIndex::new(spec);
+    range
+        .map(|index| {
+            if index == 0 {
+                job_def(spec, 0, json!({ "baseline": true }), None, true)
+            } else {
+                let p = grid.point(index - 1);
+                job_def(
+                    spec,
+                    index,
+                    Value::Object(p.into_iter().collect()),
+                    Some(0),
+                    false,
+                )
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
 fn cartesian(axes: &[(String, Vec<Value>)]) -> Vec<BTreeMap<String, Value>> {
     let mut out = vec![BTreeMap::new()];
     for (name, values) in axes {
@@ -419,4 +487,130 @@ fn cartesian(axes: &[(String, Vec<Value>)]) -> Vec<BTreeMap<String, Value>> {
         out = next;
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::spec::parse_spec;
+    use serde_json::Value;
+
+    /// Chunked enumeration gives the same jobs as all at once, and a grid's point k is
+    /// the k-th point of the full cartesian product (first axis slowest).
+    #[test]
+    fn chunks_and_grid_index_match_the_full_enumeration() {
+        let text = r#"
+name = "g"
+seed = 5
+kind = "systematic"
+trials = ["w.c3d"]
+[[grid.axis]]
+name = "segment"
+values = ["pelvis", "thigh", "shank"]
+[[grid.axis]]
+name = "config"
+values = ["anterior", "lateral"]
+[[grid.axis]]
+name = "theta_seg_deg"
+min = -4
+max = 4
+step = 2
+[[grid.axis]]
+name = "theta_lat_deg"
+values = [0, 3]
+"#;
+        let spec = parse_spec(text, "g.toml").unwrap();
+        let all = crate::spec::enumerate(&spec);
+        assert_eq!(all.len() as u64, 1 + 3 * 2 * 5 * 2);
+        let points = super::grid_points(&spec);
+        assert_eq!(points.len(), all.len() - 1);
+        for (j, p) in all[1..].iter().zip(&points) {
+            assert_eq!(j.params, Value::Object(p.clone().into_iter().collect()));
+        }
+        let mut chunked = Vec::new();
+        let mut k = 0;
+        while k < all.len() as u64 {
+            chunked.extend(crate::spec::enumerate_range(&spec, k..k + 7));
+            k += 7;
+        }
+        assert_eq!(chunked, all);
+        assert!(crate::spec::enumerate_range(&spec, 100..200).is_empty());
+    }
+
+    const MC: &str = r#"name = "mc"
+seed = 1
+kind = "monte_carlo"
+trials = ["walk.c3d"]
+[monte_carlo]
+n = 20
+[monte_carlo.params.theta_seg_deg]
+distribution = "uniform"
+min = -12
+max = 12
+[monte_carlo.params.theta_lat_deg]
+distribution = "uniform"
+min = MIN
+max = MAX
+"#;
+
+    /// Found by the fuzzer (`study/examples/fuzz.rs`, target study): `max =
+    /// 1.7976931348623157e308` passed the finite-ends check, and drawing the first
+    /// sample panicked in rand (`Uniform::new_inclusive: range overflow`).
+    #[test]
+    fn uniform_without_a_finite_width_is_refused() {
+        for (min, max) in [
+            ("-12", "1.7976931348623157e308"),
+            ("0", "1.7976931348623157e308"),
+            ("-1e308", "1e308"),
+        ] {
+            let t = MC.replace("MIN", min).replace("MAX", max);
+            let e = parse_spec(&t, "mc.toml").unwrap_err().to_string();
+            assert!(
+                e.contains("mc.toml")
+                    && e.contains("monte_carlo.params.theta_lat_deg")
+                    && e.contains("finite max − min"),
+                "{e}"
+            );
+        }
+        for (min, max) in [
+            ("-1e300", "1e300"),
+            ("1.7976931348623157e308", "1.7976931348623157e308"),
+        ] {
+            let ok = MC.replace("MIN", min).replace("MAX", max);
+            let spec = parse_spec(&ok, "mc.toml").unwrap();
+            assert_eq!(crate::spec::enumerate(&spec).len(), 21);
+        }
+    }
+
+    /// A grid axis from -1e308 to 1e308: `(max − min) / step` is infinite; cast to u64
+    /// it saturated and `+ 1` overflowed (a panic with overflow checks, an empty axis
+    /// — a study of no samples — without).
+    #[test]
+    fn grid_axis_with_an_infinite_span_is_refused() {
+        let t = r#"name = "s"
+seed = 1
+kind = "systematic"
+trials = ["walk.c3d"]
+[[grid.axis]]
+name = "segment"
+values = ["pelvis"]
+[[grid.axis]]
+name = "config"
+values = ["anterior"]
+[[grid.axis]]
+name = "theta_lat_deg"
+values = [0.0]
+[[grid.axis]]
+name = "theta_seg_deg"
+min = -1e308
+max = 1e308
+step = 1
+"#;
+        let e = parse_spec(t, "s.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("s.toml")
+                && e.contains("grid.axis[3] (theta_seg_deg).step")
+                && e.contains("more than 10 million values"),
+            "{e}"
+        );
+    }
 }
