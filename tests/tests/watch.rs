@@ -17,7 +17,8 @@ async fn dropped_watch_streams_end() {
         .await;
     let gauge = || i2s_coordinator::telemetry::global().watch_streams.get();
     let mut client = i2s_coordinator::cli::client(&c.server.url()).await.unwrap();
-    let n = 300;
+    // Must show 7: 2,000 streams opened, then dropped.
+    let n = 2000;
     let mut streams = Vec::new();
     for _ in 0..n {
         let mut s = client
@@ -42,5 +43,23 @@ async fn dropped_watch_streams_end() {
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    // Then idle: this process (coordinator and client) uses under 5 % of one core over
+    // the next two seconds.
+    let cpu = || {
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+        let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        s(u.ru_utime) + s(u.ru_stime)
+    };
+    let ended = t0.elapsed();
+    let (c0, w0) = (cpu(), Instant::now());
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let share = (cpu() - c0) / w0.elapsed().as_secs_f64();
+    println!(
+        "{n} streams dropped; all ended after {:.2} s; then {:.1} % CPU",
+        ended.as_secs_f64(),
+        share * 100.0
+    );
+    assert!(share < 0.05, "{:.1} % CPU after the streams ended", share * 100.0);
     c.shutdown().await;
 }
