@@ -214,7 +214,18 @@ impl Coordinator for Service {
             ))
             .into());
         }
-        let id = format!("{}-{:08x}", r.worker_name, rand::random::<u32>());
+        // A reconnecting worker keeps its id (`NAME-xxxxxxxx`, as given here): its
+        // leases stay its own. Taking another worker's id gains nothing without the
+        // leases' secrets.
+        let resumed = r
+            .resume_worker_id
+            .strip_prefix(&format!("{}-", r.worker_name))
+            .is_some_and(|h| h.len() == 8 && h.chars().all(|c| c.is_ascii_hexdigit()));
+        let id = if resumed {
+            r.resume_worker_id.clone()
+        } else {
+            format!("{}-{:08x}", r.worker_name, rand::random::<u32>())
+        };
         self.queue
             .register_worker(&id, &r.worker_name, r.threads, r.kinds.clone())
             .await?;

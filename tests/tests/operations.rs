@@ -140,3 +140,67 @@ async fn gone_workers_are_pruned_after_their_ttl() {
     q.reap().await.unwrap();
     assert!(ids(&q).await.is_empty());
 }
+
+/// A worker keeps its id across a coordinator restart (it sends it back at its new
+/// registration), so the job it held before the restart is still its own: it completes
+/// at the first attempt, with no failure charged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_worker_keeps_its_leases_across_a_coordinator_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("q.db");
+    let port = free_port();
+    let listen = format!("127.0.0.1:{port}");
+    let cfg = QueueConfig {
+        lease_ttl: Duration::from_secs(3),
+        ..test_queue_config()
+    };
+    let srv = i2s_coordinator::server::start(&db, &listen, cfg.clone())
+        .await
+        .unwrap();
+    srv.queue
+        .submit(
+            spec::prepare(
+                &grid_spec("rs", "validation", 2, ""),
+                "t.toml",
+                &BTreeMap::from([("trial.bin".to_string(), b"t".to_vec())]),
+            )
+            .unwrap(),
+        )
+        .await
+        .unwrap();
+    let exec = Arc::new(TestExecutor {
+        sleep: Duration::from_millis(1500),
+        ..Default::default()
+    });
+    let (stop, _) = tokio::sync::watch::channel(false);
+    let mut wcfg = test_worker_config(&srv.url(), "keeper", 2, &dir.path().join("cache"));
+    wcfg.max_backoff = Duration::from_millis(100);
+    let mut rx = stop.subscribe();
+    let worker = tokio::spawn(i2s_worker::client::run(wcfg, exec.clone(), async move {
+        let _ = rx.changed().await;
+    }));
+    // Both jobs leased, then the coordinator goes away while they run.
+    let t0 = std::time::Instant::now();
+    while exec.executions().len() < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(20));
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let before = srv.queue.export("rs", false).await.unwrap();
+    let holder = before[0].worker.clone().unwrap();
+    srv.stop().await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let srv = i2s_coordinator::server::start(&db, &listen, cfg)
+        .await
+        .unwrap();
+    let s = wait_finished(&srv.queue, "rs", Duration::from_secs(30)).await;
+    assert_eq!(s.count(JobState::Done), 2, "{s:?}");
+    for r in srv.queue.export("rs", false).await.unwrap() {
+        assert_eq!((r.attempts, r.failures), (1, 0), "{r:?}");
+        assert_eq!(r.worker.as_deref(), Some(holder.as_str()));
+    }
+    assert_eq!(exec.executions().len(), 2, "nothing ran twice");
+    let _ = stop.send(true);
+    let stats = worker.await.unwrap().unwrap();
+    assert_eq!((stats.accepted, stats.rejected), (2, 0), "{stats:?}");
+    srv.stop().await;
+}

@@ -71,6 +71,7 @@ fn register(name: &str) -> pb::RegisterWorkerRequest {
         threads: 1,
         kinds: vec![],
         pipeline_schema: i2s_study::settings::schema_fingerprint(),
+        resume_worker_id: String::new(),
     }
 }
 

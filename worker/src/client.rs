@@ -104,6 +104,8 @@ struct State {
     stats: WorkerStats,
     stopping: bool,
     stop_deadline: Option<Instant>,
+    /// The id the coordinator gave at the first registration, kept across reconnects.
+    worker_id: Option<String>,
 }
 
 /// Runs the worker until `shutdown` resolves and its jobs are finished or released.
@@ -126,11 +128,12 @@ pub async fn run(
         stats: WorkerStats::default(),
         stopping: false,
         stop_deadline: None,
+        worker_id: None,
     };
     tokio::pin!(shutdown);
     let mut backoff = Duration::from_millis(50);
     loop {
-        match connect(&st.cfg, st.executor.kinds()).await {
+        match connect(&st.cfg, st.executor.kinds(), st.worker_id.clone()).await {
             Ok((client, reg)) => {
                 backoff = Duration::from_millis(50);
                 match session(&mut st, client, reg, &mut shutdown).await {
@@ -181,6 +184,7 @@ enum ConnectError {
 async fn connect(
     cfg: &WorkerConfig,
     kinds: Vec<String>,
+    resume: Option<String>,
 ) -> std::result::Result<(Client, pb::RegisterWorkerResponse), ConnectError> {
     let ep = cfg
         .auth
@@ -203,6 +207,7 @@ async fn connect(
             threads: cfg.threads as u32,
             kinds,
             pipeline_schema: cfg.pipeline_schema.clone(),
+            resume_worker_id: resume.unwrap_or_default(),
         })
         .await
         .map_err(|s| match s.code() {
@@ -229,6 +234,7 @@ async fn session(
     shutdown: &mut std::pin::Pin<&mut (impl Future<Output = ()> + Send)>,
 ) -> SessionEnd {
     let wid = reg.worker_id.clone();
+    st.worker_id = Some(wid.clone());
     tracing::info!(worker = %wid, "registered with coordinator");
     let hb_every = Duration::from_secs_f64(reg.heartbeat_interval_s.max(0.05));
     let mut hb = tokio::time::interval(hb_every);
