@@ -30,6 +30,10 @@ pub enum Error {
     /// A request exceeds a configured limit; the message names the limit and its setting.
     #[error("{0}")]
     Limit(String),
+    /// The database cannot grow (the disk is full, or `--max-db-bytes`): nothing of the
+    /// request was stored; it can be sent again once there is space.
+    #[error("{0}")]
+    Full(String),
     /// SQLite failed.
     #[error("database: {0}")]
     Db(#[from] sqlx::Error),
@@ -79,6 +83,8 @@ impl From<Error> for tonic::Status {
             Error::Unauthenticated(_) => tonic::Status::unauthenticated(msg),
             Error::PermissionDenied(_) => tonic::Status::permission_denied(msg),
             Error::Limit(_) => tonic::Status::resource_exhausted(msg),
+            // Transient: workers keep their results and send them again.
+            Error::Full(_) => tonic::Status::unavailable(msg),
             Error::NotFound(_) => tonic::Status::not_found(msg),
             Error::Protocol(_) => tonic::Status::failed_precondition(msg),
             Error::ShuttingDown => tonic::Status::unavailable(msg),

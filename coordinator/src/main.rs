@@ -63,6 +63,10 @@ enum Cmd {
         /// Largest study accepted, in jobs; larger ones are refused at submission.
         #[arg(long, env = "I2S_MAX_JOBS_PER_STUDY", default_value_t = queue::MAX_JOBS_PER_STUDY)]
         max_jobs_per_study: u64,
+        /// Largest the database may grow, bytes; beyond it, writes fail as on a full
+        /// disk (clearly, and retried by workers) instead of filling the disk.
+        #[arg(long, env = "I2S_MAX_DB_BYTES")]
+        max_db_bytes: Option<u64>,
         /// Hours after which a worker not seen (and holding no lease) is removed.
         #[arg(long, env = "I2S_WORKER_TTL_HOURS", default_value_t = 24.0)]
         worker_ttl_hours: f64,
@@ -469,6 +473,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
             retry_base,
             max_jobs_per_study,
             worker_ttl_hours,
+            max_db_bytes,
             health_listen,
             security,
             limits,
@@ -485,6 +490,7 @@ async fn real_main(args: Args) -> anyhow::Result<ExitCode> {
                 max_jobs_per_study,
                 limits: limits.limits(),
                 worker_ttl: Duration::from_secs_f64(worker_ttl_hours.max(0.0) * 3600.0),
+                max_db_bytes,
                 ..QueueConfig::default()
             };
             let srv = server::start_with(

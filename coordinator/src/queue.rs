@@ -46,6 +46,9 @@ pub struct QueueConfig {
     pub limits: crate::limits::Limits,
     /// A worker not seen this long, holding no lease, is removed from `workers`.
     pub worker_ttl: Duration,
+    /// Largest the database may grow, bytes (`--max-db-bytes`; SQLite
+    /// `max_page_count`); beyond it writes fail as on a full disk. None: the disk's size.
+    pub max_db_bytes: Option<u64>,
 }
 
 /// Seconds between housekeeping passes (worker pruning, WAL checkpoint).
@@ -63,6 +66,7 @@ impl Default for QueueConfig {
             max_jobs_per_study: MAX_JOBS_PER_STUDY,
             limits: crate::limits::Limits::default(),
             worker_ttl: Duration::from_secs(24 * 3600),
+            max_db_bytes: None,
         }
     }
 }
@@ -256,6 +260,7 @@ enum Cmd {
     Cancel(String, Reply<u64>),
     Extend(String, u64, Reply<ExtendOutcome>),
     Delete(String, Reply<DeleteOutcome>),
+    MaxDbBytes(Option<u64>, Reply<u64>),
     EnumNext(i64, Reply<Option<u64>>),
     EnumChunk(i64, Vec<i2s_study::schema::JobDef>, Reply<bool>),
     EnumDone(i64, Reply<()>),
@@ -423,12 +428,16 @@ impl Queue {
             housekept: now(),
             checkpoint_due: false,
         };
+        let max_db = writer.config.max_db_bytes;
         tokio::spawn(writer.run(rx));
         let q = Queue {
             tx,
             read,
             path: path.display().to_string(),
         };
+        if max_db.is_some() {
+            q.set_max_db_bytes(max_db).await?;
+        }
         // Studies whose enumeration a stop interrupted go on from their last chunk.
         let open: Vec<(i64, String, String)> = sqlx::query_as(
             "SELECT id, name, spec_json FROM studies WHERE state = 'enumerating' ORDER BY id",
@@ -562,6 +571,11 @@ impl Queue {
     pub async fn cancel(&self, study: &str) -> Result<u64> {
         self.call(|r| Cmd::Cancel(study.into(), r)).await
     }
+    /// Sets the database's size cap (None: none); returns the cap in pages now in force
+    /// (SQLite never sets it below the current size).
+    pub async fn set_max_db_bytes(&self, bytes: Option<u64>) -> Result<u64> {
+        self.call(|r| Cmd::MaxDbBytes(bytes, r)).await
+    }
     /// Deletes a study that is not active (cancel it first): its jobs, and the stored
     /// inputs no other study uses.
     pub async fn delete(&self, study: &str) -> Result<DeleteOutcome> {
@@ -628,12 +642,35 @@ struct Writer {
 
 type Finish = Box<dyn FnOnce(Option<String>) + Send>;
 
-fn finisher<T: Send + 'static>(reply: Reply<T>, r: Result<T>) -> (Finish, bool) {
-    let db_failed = matches!(r, Err(Error::Db(_)));
+/// Whether SQLite said the database is full (SQLITE_FULL: the disk, or max_page_count).
+fn is_full(e: &sqlx::Error) -> bool {
+    matches!(e, sqlx::Error::Database(d) if d.code().as_deref() == Some("13"))
+}
+
+/// The start of the message of a transaction that failed because the database is full.
+const FULL: &str = "the database is full";
+
+fn db_message(e: &sqlx::Error) -> String {
+    if is_full(e) {
+        format!(
+            "{FULL} (no space left on its disk, or --max-db-bytes reached): nothing of this \
+             request was stored; free space or raise the limit, and send it again"
+        )
+    } else {
+        e.to_string()
+    }
+}
+
+fn finisher<T: Send + 'static>(reply: Reply<T>, r: Result<T>) -> (Finish, Option<String>) {
+    let db_failed = match &r {
+        Err(Error::Db(e)) => Some(db_message(e)),
+        _ => None,
+    };
     (
         Box::new(move |commit_err: Option<String>| {
             let _ = reply.send(match commit_err {
                 None => r,
+                Some(e) if e.starts_with(FULL) => Err(Error::Full(e)),
                 Some(e) => Err(Error::Transport(format!(
                     "database transaction failed: {e}"
                 ))),
@@ -667,8 +704,8 @@ impl Writer {
             let mut failed = None;
             for c in group {
                 let (f, db_failed) = self.handle(c).await;
-                if db_failed && failed.is_none() {
-                    failed = Some("a statement failed".to_string());
+                if let Some(e) = db_failed {
+                    failed.get_or_insert(e);
                 }
                 finishes.push(f);
             }
@@ -687,7 +724,7 @@ impl Writer {
                         self.baselines.clear();
                         self.stop_rules.clear();
                         self.stop_checked.clear();
-                        Some(e.to_string())
+                        Some(db_message(&e))
                     }
                 },
             };
@@ -708,7 +745,7 @@ impl Writer {
         }
     }
 
-    fn reject(&self, c: Cmd, msg: &str) -> (Finish, bool) {
+    fn reject(&self, c: Cmd, msg: &str) -> (Finish, Option<String>) {
         fn e<T>(msg: &str) -> Result<T> {
             Err(Error::Transport(msg.to_string()))
         }
@@ -722,6 +759,7 @@ impl Writer {
             Cmd::Cancel(_, r) => finisher(r, e(msg)),
             Cmd::Extend(_, _, r) => finisher(r, e(msg)),
             Cmd::Delete(_, r) => finisher(r, e(msg)),
+            Cmd::MaxDbBytes(_, r) => finisher(r, e(msg)),
             Cmd::EnumNext(_, r) => finisher(r, e(msg)),
             Cmd::EnumChunk(_, _, r) => finisher(r, e(msg)),
             Cmd::EnumDone(_, r) => finisher(r, e(msg)),
@@ -729,7 +767,7 @@ impl Writer {
         }
     }
 
-    async fn handle(&mut self, c: Cmd) -> (Finish, bool) {
+    async fn handle(&mut self, c: Cmd) -> (Finish, Option<String>) {
         match c {
             Cmd::Submit(p, r) => {
                 let x = self.submit(*p).await;
@@ -779,6 +817,10 @@ impl Writer {
             }
             Cmd::Delete(name, r) => {
                 let x = self.delete(&name).await;
+                finisher(r, x)
+            }
+            Cmd::MaxDbBytes(b, r) => {
+                let x = self.max_db_bytes(b).await;
                 finisher(r, x)
             }
             Cmd::EnumNext(sid, r) => {
@@ -1674,6 +1716,18 @@ impl Writer {
         // Outside the group's transaction, after its commit (see `run`).
         self.checkpoint_due = true;
         Ok(())
+    }
+
+    async fn max_db_bytes(&mut self, bytes: Option<u64>) -> Result<u64> {
+        let page: i64 = sqlx::query_scalar("PRAGMA page_size")
+            .fetch_one(&mut self.conn)
+            .await?;
+        // SQLite's own maximum when there is no cap.
+        let pages = bytes.map_or(4_294_967_294, |b| (b / page.max(1) as u64).max(1));
+        let now: i64 = sqlx::query_scalar(&format!("PRAGMA max_page_count = {pages}"))
+            .fetch_one(&mut self.conn)
+            .await?;
+        Ok(now as u64)
     }
 
     async fn delete(&mut self, name: &str) -> Result<DeleteOutcome> {
