@@ -138,7 +138,9 @@ pub struct LeasedJob {
     pub seed: u64,
     pub params_json: String,
     pub study: Arc<StudyMeta>,
-    pub baseline: Option<(u64, Arc<StoredResult>)>,
+    /// The index of the baseline job it is compared with (its result is fetched once
+    /// per worker, [`baseline_result`]).
+    pub baseline: Option<u64>,
 }
 
 /// Outcome of one completion.
@@ -309,6 +311,32 @@ fn options(path: &Path) -> SqliteConnectOptions {
         .pragma("journal_size_limit", "67108864")
 }
 
+/// The result of a done baseline job (`FetchBaseline`), read without the writer. A
+/// metric stored as `null` by an older release reads back as NaN.
+pub async fn baseline_result(pool: &SqlitePool, study: i64, idx: u64) -> Result<StoredResult> {
+    let row = sqlx::query(
+        "SELECT metrics, artifact, run_seconds FROM jobs
+         WHERE study_id = ? AND idx = ? AND baseline = 1 AND state = 'done'",
+    )
+    .bind(study)
+    .bind(idx as i64)
+    .fetch_optional(pool)
+    .await?
+    .ok_or_else(|| {
+        Error::NotFound(format!(
+            "baseline job {idx} of study {study} is not a done baseline"
+        ))
+    })?;
+    Ok(StoredResult {
+        metrics: parse_metrics(row.get::<Option<String>, _>(0).as_deref())
+            .into_iter()
+            .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
+            .collect(),
+        artifact: row.get(1),
+        run_seconds: row.get::<Option<f64>, _>(2).unwrap_or(0.0),
+    })
+}
+
 /// What `backup` wrote.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct BackupOutcome {
@@ -421,7 +449,6 @@ impl Queue {
             conn,
             config,
             studies: HashMap::new(),
-            baselines: HashMap::new(),
             vtime: HashMap::new(),
             stop_rules: HashMap::new(),
             stop_checked: HashMap::new(),
@@ -627,7 +654,6 @@ struct Writer {
     conn: SqliteConnection,
     config: QueueConfig,
     studies: HashMap<i64, Arc<StudyMeta>>,
-    baselines: HashMap<(i64, u64), Arc<StoredResult>>,
     /// Virtual time of each study for weighted fair leasing.
     vtime: HashMap<i64, f64>,
     /// Each study's `[monte_carlo] stop_when` rule (parsed once).
@@ -713,7 +739,6 @@ impl Writer {
                 Some(e) => {
                     let _ = sqlx::query("ROLLBACK").execute(&mut self.conn).await;
                     self.studies.clear();
-                    self.baselines.clear();
                     Some(e)
                 }
                 None => match sqlx::query("COMMIT").execute(&mut self.conn).await {
@@ -721,7 +746,6 @@ impl Writer {
                     Err(e) => {
                         let _ = sqlx::query("ROLLBACK").execute(&mut self.conn).await;
                         self.studies.clear();
-                        self.baselines.clear();
                         self.stop_rules.clear();
                         self.stop_checked.clear();
                         Some(db_message(&e))
@@ -1190,28 +1214,6 @@ impl Writer {
         Ok(m)
     }
 
-    async fn baseline(&mut self, study: i64, idx: u64) -> Result<Arc<StoredResult>> {
-        if let Some(b) = self.baselines.get(&(study, idx)) {
-            return Ok(b.clone());
-        }
-        let row = sqlx::query("SELECT metrics, artifact, run_seconds FROM jobs WHERE study_id = ? AND idx = ? AND state = 'done'")
-            .bind(study)
-            .bind(idx as i64)
-            .fetch_optional(&mut self.conn)
-            .await?
-            .ok_or_else(|| Error::NotFound(format!("baseline job {idx} of study {study} is not done")))?;
-        let b = Arc::new(StoredResult {
-            metrics: parse_metrics(row.get::<Option<String>, _>(0).as_deref())
-                .into_iter()
-                .map(|(k, v)| (k, v.unwrap_or(f64::NAN)))
-                .collect(),
-            artifact: row.get(1),
-            run_seconds: row.get::<Option<f64>, _>(2).unwrap_or(0.0),
-        });
-        self.baselines.insert((study, idx), b.clone());
-        Ok(b)
-    }
-
     async fn lease(&mut self, worker: &str, max: u32) -> Result<Vec<LeasedJob>> {
         self.reap().await?;
         if max == 0 {
@@ -1342,7 +1344,7 @@ impl Writer {
         for r in rows {
             let dep: Option<i64> = r.get(4);
             let baseline = match dep {
-                Some(d) => Some((d as u64, self.baseline(sid, d as u64).await?)),
+                Some(d) => Some(d as u64),
                 None => None,
             };
             out.push(LeasedJob {
@@ -1767,7 +1769,6 @@ impl Writer {
         .fetch_all(&mut self.conn)
         .await?;
         self.studies.remove(&sid);
-        self.baselines.retain(|k, _| k.0 != sid);
         self.vtime.remove(&sid);
         self.stop_rules.remove(&sid);
         self.stop_checked.remove(&sid);

@@ -268,8 +268,7 @@ impl Coordinator for Service {
                         size: i.size,
                     })
                     .collect(),
-                baseline_index: j.baseline.as_ref().map(|b| b.0),
-                baseline_result: j.baseline.as_ref().map(|b| result_to_pb(&b.1)),
+                baseline_index: j.baseline,
                 lease_secret: j.key.secret_hex(),
             })
             .collect();
@@ -351,6 +350,16 @@ impl Coordinator for Service {
         Ok(Response::new(pb::FailJobResponse {
             outcome: o.as_str().to_string(),
         }))
+    }
+
+    async fn fetch_baseline(
+        &self,
+        req: Request<pb::FetchBaselineRequest>,
+    ) -> std::result::Result<Response<pb::JobResult>, Status> {
+        require(&req, Role::Worker, "FetchBaseline")?;
+        let r = req.into_inner();
+        let b = queue::baseline_result(self.queue.read_pool(), r.study_id, r.index).await?;
+        Ok(Response::new(result_to_pb(&b)))
     }
 
     type FetchInputStream = ChunkStream;

@@ -106,6 +106,8 @@ struct State {
     stop_deadline: Option<Instant>,
     /// The id the coordinator gave at the first registration, kept across reconnects.
     worker_id: Option<String>,
+    /// Baseline results by (study, index), fetched once ([`fetch_baseline`]).
+    baselines: HashMap<(i64, u64), JobOutput>,
 }
 
 /// Runs the worker until `shutdown` resolves and its jobs are finished or released.
@@ -129,6 +131,7 @@ pub async fn run(
         stopping: false,
         stop_deadline: None,
         worker_id: None,
+        baselines: HashMap::new(),
     };
     tokio::pin!(shutdown);
     let mut backoff = Duration::from_millis(50);
@@ -521,32 +524,46 @@ async fn fetch_input(
         .map_err(|e| tonic::Status::data_loss(format!("input {} ({}): {e}", r.name, r.sha256)))
 }
 
+/// A study's baseline result, from the cache or fetched once from the coordinator.
+async fn fetch_baseline(
+    st: &mut State,
+    client: &mut Client,
+    study_id: i64,
+    index: u64,
+) -> std::result::Result<JobOutput, tonic::Status> {
+    if let Some(b) = st.baselines.get(&(study_id, index)) {
+        return Ok(b.clone());
+    }
+    let r = client
+        .fetch_baseline(pb::FetchBaselineRequest { study_id, index })
+        .await?
+        .into_inner();
+    let b = JobOutput {
+        metrics: r
+            .metrics
+            .into_iter()
+            .map(|m| (m.name, m.value))
+            .collect::<BTreeMap<_, _>>(),
+        artifact: r.artifact,
+    };
+    // One entry per study a worker has run; a long-lived worker forgets old ones.
+    if st.baselines.len() >= 64 {
+        st.baselines.clear();
+    }
+    st.baselines.insert((study_id, index), b.clone());
+    Ok(b)
+}
+
 /// Converts a leased proto job into the executor's input; a malformed field is an error.
-fn job_input(j: &pb::Job, inputs: Vec<LocalInput>) -> std::result::Result<JobInput, String> {
+fn job_input(
+    j: &pb::Job,
+    inputs: Vec<LocalInput>,
+    baseline: Option<(u64, JobOutput)>,
+) -> std::result::Result<JobInput, String> {
     let params = serde_json::from_str(&j.params_json)
         .map_err(|e| format!("job {}: bad params_json: {e}", j.index))?;
     let spec: i2s_study::schema::StoredSpec = serde_json::from_str(&j.spec_json)
         .map_err(|e| format!("job {}: bad spec_json: {e}", j.index))?;
-    let baseline = match (j.baseline_index, &j.baseline_result) {
-        (Some(i), Some(r)) => Some((
-            i,
-            JobOutput {
-                metrics: r
-                    .metrics
-                    .iter()
-                    .map(|m| (m.name.clone(), m.value))
-                    .collect::<BTreeMap<_, _>>(),
-                artifact: r.artifact.clone(),
-            },
-        )),
-        (Some(i), None) => {
-            return Err(format!(
-                "job {} depends on baseline {i} but its result was not sent",
-                j.index
-            ))
-        }
-        _ => None,
-    };
     Ok(JobInput {
         study_id: j.study_id,
         study_name: j.study_name.clone(),
@@ -593,7 +610,22 @@ async fn start_job(
             Err(s) => return Err(s),
         }
     }
-    let input = job_input(&j, inputs);
+    let baseline = match j.baseline_index {
+        Some(i) => match fetch_baseline(st, client, j.study_id, i).await {
+            Ok(b) => Some((i, b)),
+            Err(s) if s.code() == Code::NotFound => {
+                let _ = st.tx.send(Finished {
+                    lease,
+                    outcome: Err(format!("baseline {i}: {}", s.message()).into()),
+                    seconds: 0.0,
+                });
+                return Ok(());
+            }
+            Err(s) => return Err(s),
+        },
+        None => None,
+    };
+    let input = job_input(&j, inputs, baseline);
     let exec = st.executor.clone();
     let tx = st.tx.clone();
     st.stats.executed += 1;
