@@ -1343,10 +1343,7 @@ impl Writer {
         let mut out = Vec::with_capacity(rows.len());
         for r in rows {
             let dep: Option<i64> = r.get(4);
-            let baseline = match dep {
-                Some(d) => Some(d as u64),
-                None => None,
-            };
+            let baseline = dep.map(|d| d as u64);
             out.push(LeasedJob {
                 key: LeaseKey {
                     study_id: sid,
