@@ -14,7 +14,7 @@
 //! ([`FailMode::Permanent`]) goes to `failed` at once. A failed baseline fails its
 //! dependents naming the baseline.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::Path;
 use std::str::FromStr;
 use std::sync::Arc;
@@ -440,6 +440,18 @@ impl Queue {
         if grace > 0 {
             tracing::info!(leases = grace, "restart: held leases get one TTL of grace");
         }
+        // Which leases were carried through the restart: one nobody claims (heartbeat,
+        // complete, fail) before its grace ends may never have reached its worker (the
+        // coordinator stopped between committing the lease and sending it), so it goes
+        // back untried instead of being charged as a failed attempt.
+        let unclaimed: HashSet<(i64, u64, u64)> = sqlx::query_as::<_, (i64, i64, i64)>(
+            "SELECT study_id, idx, attempt FROM jobs WHERE state = 'leased'",
+        )
+        .fetch_all(&mut conn)
+        .await?
+        .into_iter()
+        .map(|(s, i, a)| (s, i as u64, a as u64))
+        .collect();
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options(path).read_only(true))
@@ -454,6 +466,7 @@ impl Queue {
             stop_checked: HashMap::new(),
             housekept: now(),
             checkpoint_due: false,
+            unclaimed,
         };
         let max_db = writer.config.max_db_bytes;
         tokio::spawn(writer.run(rx));
@@ -664,6 +677,9 @@ struct Writer {
     housekept: f64,
     /// A WAL checkpoint is due after the current group commits.
     checkpoint_due: bool,
+    /// Leases held when the coordinator started, not yet heartbeat, completed or failed
+    /// by their holder (see `Queue::open`).
+    unclaimed: HashSet<(i64, u64, u64)>,
 }
 
 type Finish = Box<dyn FnOnce(Option<String>) + Send>;
@@ -1419,6 +1435,7 @@ impl Writer {
                 crate::limits::escaped(worker)
             )));
         }
+        self.unclaimed.remove(&(k.study_id, k.index, k.attempt));
         Ok(true)
     }
 
@@ -1680,6 +1697,22 @@ impl Writer {
             let idx = r.get::<i64, _>(1) as u64;
             let attempt = r.get::<i64, _>(2);
             let worker: Option<String> = r.get(3);
+            if self.unclaimed.remove(&(sid, idx, attempt as u64)) {
+                tracing::info!(
+                    study = sid,
+                    index = idx,
+                    attempt,
+                    "a lease carried through a restart was never claimed: given back untried"
+                );
+                sqlx::query(
+                    "UPDATE jobs SET state = 'pending', lease_expires = NULL WHERE study_id = ? AND idx = ?",
+                )
+                .bind(sid)
+                .bind(idx as i64)
+                .execute(&mut self.conn)
+                .await?;
+                continue;
+            }
             let msg = format!(
                 "lease expired: worker {} sent no heartbeat (lease {attempt})",
                 worker.unwrap_or_default()

@@ -60,6 +60,10 @@ async fn dropped_watch_streams_end() {
         ended.as_secs_f64(),
         share * 100.0
     );
-    assert!(share < 0.05, "{:.1} % CPU after the streams ended", share * 100.0);
+    assert!(
+        share < 0.05,
+        "{:.1} % CPU after the streams ended",
+        share * 100.0
+    );
     c.shutdown().await;
 }

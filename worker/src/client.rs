@@ -84,6 +84,20 @@ struct Finished {
     lease: pb::LeaseRef,
     outcome: std::result::Result<JobOutput, JobError>,
     seconds: f64,
+    /// Not run: give the lease back untried (its start was cut off by a lost
+    /// connection), so no attempt is charged for it.
+    release: bool,
+}
+
+impl Finished {
+    fn released(lease: pb::LeaseRef, why: &str) -> Self {
+        Finished {
+            lease,
+            outcome: Err(why.into()),
+            seconds: 0.0,
+            release: true,
+        }
+    }
 }
 
 enum SessionEnd {
@@ -281,8 +295,18 @@ async fn session(
                         idle = (idle * 2).min(st.cfg.idle_poll);
                     } else {
                         idle = Duration::from_millis(5);
-                        for j in jobs {
+                        let mut jobs = jobs.into_iter();
+                        while let Some(j) = jobs.next() {
                             if let Err(s) = start_job(st, &mut client, j).await {
+                                // The connection went while this job was being
+                                // started: it and the rest of the batch are given back
+                                // untried once the coordinator is reachable again.
+                                for j in jobs {
+                                    st.outbox.push(Finished::released(
+                                        lease_of(&j),
+                                        "connection lost before the job started",
+                                    ));
+                                }
                                 return lost(s);
                             }
                         }
@@ -407,11 +431,12 @@ async fn flush(
                 worker_id: wid.to_string(),
                 lease: Some(f.lease.clone()),
                 error: e.message,
-                release: false,
+                release: f.release,
                 permanent: !e.retry,
             })
             .await
         {
+            Ok(_) if f.release => {}
             Ok(_) => st.stats.failed += 1,
             Err(s) => {
                 err = Some(s);
@@ -583,13 +608,45 @@ async fn start_job(
     client: &mut Client,
     j: pb::Job,
 ) -> std::result::Result<(), tonic::Status> {
-    let lease = pb::LeaseRef {
+    let lease = lease_of(&j);
+    st.running.insert((j.study_id, j.index), lease.clone());
+    match prepare_job(st, client, &j, &lease).await {
+        Ok(Some(input)) => {
+            run_job(st, input, lease);
+            Ok(())
+        }
+        Ok(None) => Ok(()),
+        Err(s) => {
+            // Not started: no longer running (nothing would ever finish it); given
+            // back untried once the coordinator is reachable again.
+            st.running.remove(&(j.study_id, j.index));
+            st.outbox.push(Finished::released(
+                lease,
+                "connection lost before the job started",
+            ));
+            Err(s)
+        }
+    }
+}
+
+fn lease_of(j: &pb::Job) -> pb::LeaseRef {
+    pb::LeaseRef {
         study_id: j.study_id,
         index: j.index,
         attempt: j.attempt,
         secret: j.lease_secret.clone(),
-    };
-    st.running.insert((j.study_id, j.index), lease.clone());
+    }
+}
+
+/// Fetches a leased job's inputs and baseline. `Ok(None)`: the job failed on them
+/// (reported through the channel); `Err`: the connection failed.
+async fn prepare_job(
+    st: &mut State,
+    client: &mut Client,
+    j: &pb::Job,
+    lease: &pb::LeaseRef,
+) -> std::result::Result<Option<std::result::Result<JobInput, String>>, tonic::Status> {
+    let lease = lease.clone();
     let mut inputs = Vec::with_capacity(j.inputs.len());
     for r in &j.inputs {
         match fetch_input(st, client, r).await {
@@ -604,8 +661,9 @@ async fn start_job(
                     lease,
                     outcome: Err(format!("input {}: {}", r.name, s.message()).into()),
                     seconds: 0.0,
+                    release: false,
                 });
-                return Ok(());
+                return Ok(None);
             }
             Err(s) => return Err(s),
         }
@@ -618,14 +676,19 @@ async fn start_job(
                     lease,
                     outcome: Err(format!("baseline {i}: {}", s.message()).into()),
                     seconds: 0.0,
+                    release: false,
                 });
-                return Ok(());
+                return Ok(None);
             }
             Err(s) => return Err(s),
         },
         None => None,
     };
-    let input = job_input(&j, inputs, baseline);
+    Ok(Some(job_input(j, inputs, baseline)))
+}
+
+/// Runs a prepared job on the blocking pool; its result comes back through the channel.
+fn run_job(st: &mut State, input: std::result::Result<JobInput, String>, lease: pb::LeaseRef) {
     let exec = st.executor.clone();
     let tx = st.tx.clone();
     st.stats.executed += 1;
@@ -651,7 +714,7 @@ async fn start_job(
             lease,
             outcome,
             seconds: t0.elapsed().as_secs_f64(),
+            release: false,
         });
     });
-    Ok(())
 }
