@@ -157,7 +157,78 @@ fn check_radian(doc: &roxmltree::Document) -> Result<(), ModelError> {
     Ok(())
 }
 
+/// Deepest element nesting an MJCF file may have (MyoLeg nests about a dozen levels).
+pub const MAX_NESTING: usize = 256;
+
+/// Refuses a document whose elements nest deeper than [`MAX_NESTING`], before it reaches
+/// `roxmltree`, whose tokenizer recurses once per level: a file of a few hundred KiB
+/// nesting 20,000 elements overflows the stack and aborts the process. The scan
+/// overestimates at worst (an unclosed element counts as open), skips comments, CDATA,
+/// processing instructions and declarations, and honours quoted attribute values; what
+/// it cannot make sense of is left to the parser's error.
+pub fn check_nesting(text: &str) -> Result<(), String> {
+    let b = text.as_bytes();
+    let find = |from: usize, pat: &[u8]| -> Option<usize> {
+        b.get(from..)?
+            .windows(pat.len())
+            .position(|w| w == pat)
+            .map(|k| from + k + pat.len())
+    };
+    let mut depth = 0usize;
+    let mut i = 0;
+    while let Some(k) = b.get(i..).and_then(|r| r.iter().position(|&c| c == b'<')) {
+        let at = i + k;
+        let rest = &b[at..];
+        let skip_to = |pat: &[u8]| find(at, pat).unwrap_or(b.len());
+        i = if rest.starts_with(b"<!--") {
+            skip_to(b"-->")
+        } else if rest.starts_with(b"<![CDATA[") {
+            skip_to(b"]]>")
+        } else if rest.starts_with(b"<?") {
+            skip_to(b"?>")
+        } else if rest.starts_with(b"<!") {
+            skip_to(b">")
+        } else if rest.starts_with(b"</") {
+            depth = depth.saturating_sub(1);
+            skip_to(b">")
+        } else {
+            // a start tag: to its `>` outside quotes; `/>` closes it
+            let mut j = at + 1;
+            let mut quote = None;
+            while j < b.len() {
+                match (quote, b[j]) {
+                    (None, q @ (b'"' | b'\'')) => quote = Some(q),
+                    (Some(q), c) if c == q => quote = None,
+                    (None, b'>') => break,
+                    _ => {}
+                }
+                j += 1;
+            }
+            if j >= b.len() {
+                return Ok(()); // unterminated tag: the parser says where
+            }
+            if b[j - 1] != b'/' {
+                depth += 1;
+                if depth > MAX_NESTING {
+                    let name: String = text[at + 1..]
+                        .chars()
+                        .take_while(|c| !c.is_whitespace() && *c != '>' && *c != '/')
+                        .take(40)
+                        .collect();
+                    return Err(format!(
+                        "elements nest deeper than {MAX_NESTING} levels (<{name}> at byte {at}); \
+                         not an MJCF model this reader accepts"
+                    ));
+                }
+            }
+            j + 1
+        };
+    }
+    Ok(())
+}
+
 fn parse_doc(text: &str) -> Result<roxmltree::Document<'_>, ModelError> {
+    check_nesting(text).map_err(ModelError::Parse)?;
     let doc = roxmltree::Document::parse(text).map_err(|e| ModelError::Parse(e.to_string()))?;
     check_radian(&doc)?;
     Ok(doc)
@@ -391,4 +462,63 @@ pub fn parse_muscles(text: &str) -> Result<Vec<MuscleDef>, ModelError> {
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Found by the fuzzer (`study/examples/fuzz.rs`, target mjcf): 20,000 nested
+    /// elements overflowed the stack inside roxmltree (an abort, not a panic). Now an error naming the depth, the element and where it is.
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        let deep = format!(
+            "<mujoco>{}{}</mujoco>",
+            "<spatial>".repeat(20_000),
+            "</spatial>".repeat(20_000)
+        );
+        type Parse = fn(&str) -> Result<(), ModelError>;
+        let parsers: [Parse; 4] = [
+            |t: &str| parse_bodies(t).map(|_| ()),
+            |t: &str| parse_tendons(t).map(|_| ()),
+            |t: &str| parse_muscles(t).map(|_| ()),
+            |t: &str| parse_couplings(t).map(|_| ()),
+        ];
+        for parse in parsers {
+            let e = parse(&deep).unwrap_err().to_string();
+            assert!(
+                e.contains("nest deeper than 256") && e.contains("<spatial>"),
+                "{e}"
+            );
+        }
+        // run on a thread with the 2 MiB stack of a worker's blocking pool
+        let e = std::thread::Builder::new()
+            .stack_size(2 << 20)
+            .spawn(move || parse_couplings(&deep).unwrap_err().to_string())
+            .unwrap()
+            .join()
+            .unwrap();
+        assert!(e.contains("byte "), "{e}");
+    }
+
+    #[test]
+    fn nesting_check_counts_elements_only() {
+        let ok = format!(
+            "<?xml version=\"1.0\"?><!-- {} --><m a=\"<x>\" b='>'>{}<![CDATA[{}]]><e/></m>",
+            "<a>".repeat(1000),
+            "<b/>".repeat(1000),
+            "<c>".repeat(1000)
+        );
+        assert_eq!(check_nesting(&ok), Ok(()));
+        let at_limit = format!(
+            "{}{}",
+            "<a>".repeat(MAX_NESTING),
+            "</a>".repeat(MAX_NESTING)
+        );
+        assert_eq!(check_nesting(&at_limit), Ok(()));
+        let over = format!("<a>{at_limit}</a>");
+        assert!(check_nesting(&over).is_err());
+        // the bundled model passes
+        assert!(check_nesting(super::super::CHAIN_XML).is_ok());
+    }
 }

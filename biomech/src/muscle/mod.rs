@@ -549,6 +549,9 @@ fn tendon_path(model: &Model, poses: &Poses, tendon: &TendonPath) -> MusclePath 
 }
 
 fn parse_doc<'a>(src: &XmlSource<'a>) -> Result<roxmltree::Document<'a>> {
+    // roxmltree recurses per nesting level: refuse a too-deep file first
+    crate::model::xml::check_nesting(src.text)
+        .map_err(|e| Error::Input(format!("{}: {e}", src.name)))?;
     roxmltree::Document::parse(src.text).map_err(|e| Error::Input(format!("{}: {e}", src.name)))
 }
 

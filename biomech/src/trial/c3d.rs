@@ -189,7 +189,9 @@ fn decode_record(
         let end_at = description_end(q + 2)?;
         return Ok((
             Record::Group {
-                id: -id,
+                // −128 has no positive counterpart (parameters name groups 1…127):
+                // kept as −128, a group no parameter belongs to
+                id: id.wrapping_neg(),
                 name,
                 end: end_at,
             },
@@ -450,6 +452,10 @@ pub struct DataLayout {
     pub point_rate: f64,
 }
 
+/// The most frames of no data (no points, no analog) a layout takes: the header's
+/// largest frame count.
+const MAX_EMPTY_FRAMES: usize = u16::MAX as usize;
+
 /// First value of a parameter as an unsigned 16-bit count (C3D stores counts in
 /// signed words; Vicon stores large frame counts as floats).
 fn count_param(params: &ParamTable, group: &str, name: &str) -> Option<usize> {
@@ -515,7 +521,11 @@ impl DataLayout {
             .into_iter()
             .flatten()
         {
-            if v > param_block && (v - 1) * 512 <= bytes.len() && !data_starts.contains(&v) {
+            let inside = v
+                .checked_sub(1)
+                .and_then(|b| b.checked_mul(512))
+                .is_some_and(|o| o <= bytes.len());
+            if v > param_block && inside && !data_starts.contains(&v) {
                 data_starts.push(v);
             }
         }
@@ -563,12 +573,14 @@ impl DataLayout {
                 .map(|r| r / point_rate)
                 .filter(|x| x.is_finite() && (x - x.round()).abs() < 1e-3 && x.round() >= 1.0)
                 .map(|x| x.round() as usize);
+            // a ratio too large to count samples with is no candidate
+            let by_ratio = ratio.and_then(|k| k.checked_mul(channels));
             let mut cands = Vec::new();
-            if ratio.map(|k| k * channels) == Some(header_analog) {
+            if by_ratio == Some(header_analog) {
                 cands.push(header_analog);
             }
-            if let Some(k) = ratio {
-                cands.push(k * channels);
+            if let Some(t) = by_ratio {
+                cands.push(t);
             }
             cands.push(header_analog);
             cands.push(header_spf * channels);
@@ -582,9 +594,23 @@ impl DataLayout {
                 analog_totals.push(channels);
             }
         }
-        let need =
-            |ds: usize, nf: usize, np: usize, na: usize| (ds - 1) * 512 + nf * (4 * np + na) * word;
-        let fits_exactly = |n: usize| bytes.len() >= n && bytes.len() - n < 512;
+        // Bytes a combination needs; `None` (more than any file holds) never fits — a
+        // frame count such as a float POINT:FRAMES of 1e30 must not wrap around. Frames
+        // of no point and no analog data take no bytes, so the file size confirms no
+        // count of them: more than the header can state (65535) is not taken (1e18 such
+        // frames were "read" one by one).
+        let need = |ds: usize, nf: usize, np: usize, na: usize| -> Option<usize> {
+            let per_frame = np.checked_mul(4)?.checked_add(na)?.checked_mul(word)?;
+            if per_frame == 0 && nf > MAX_EMPTY_FRAMES {
+                return None;
+            }
+            (ds - 1)
+                .checked_mul(512)?
+                .checked_add(nf.checked_mul(per_frame)?)
+        };
+        let fits = |n: Option<usize>| n.is_some_and(|n| bytes.len() >= n);
+        let fits_exactly =
+            |n: Option<usize>| n.is_some_and(|n| bytes.len() >= n && bytes.len() - n < 512);
         let mut combos = Vec::new();
         for &ds in &data_starts {
             for &nf in &frame_counts {
@@ -601,16 +627,25 @@ impl DataLayout {
             .or_else(|| {
                 combos
                     .iter()
-                    .find(|&&(ds, nf, np, na)| bytes.len() >= need(ds, nf, np, na))
+                    .find(|&&(ds, nf, np, na)| fits(need(ds, nf, np, na)))
             })
             .copied();
         let (data_start, frames, np, na) = match choice {
             Some(c) => c,
             None => {
                 let (ds, nf, np, na) = combos[0];
-                let n = need(ds, nf, np, na);
+                if np == 0 && na == 0 {
+                    return Err(format!(
+                        "{nf} frames of no point and no analog data: more than the \
+                         {MAX_EMPTY_FRAMES} the header can declare, and nothing in the \
+                         file to confirm them"
+                    ));
+                }
+                let n = need(ds, nf, np, na)
+                    .map(|n| format!("{n} bytes"))
+                    .unwrap_or_else(|| "more bytes than a file can hold".into());
                 return Err(format!(
-                    "truncated: {} bytes, but {nf} frames of {np} points and {na} analog samples need {n} bytes",
+                    "truncated: {} bytes, but {nf} frames of {np} points and {na} analog samples need {n}",
                     bytes.len()
                 ));
             }
@@ -940,8 +975,111 @@ impl C3dFile {
     }
 }
 
+/// Small C3D images built in tests (regression inputs of the fuzzer).
+#[cfg(test)]
+pub(crate) mod tiny {
+    /// A parameter of [`tiny_c3d`]: group, name, type (−1, 1, 2, 4), dims, data bytes.
+    pub(crate) type P<'a> = (&'a str, &'a str, i8, &'a [u8], Vec<u8>);
+
+    pub(crate) fn f32s(v: &[f32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    pub(crate) fn i16s(v: &[i16]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// A minimal Intel C3D: the header (points, analog samples per frame, frames 1 …
+    /// `frames`, scale, rate), the parameters from block 2, `data` from the block after.
+    pub(crate) fn tiny_c3d(
+        points: u16,
+        analog: u16,
+        frames: u16,
+        scale: f32,
+        params: &[P],
+        data: &[u8],
+    ) -> Vec<u8> {
+        let mut groups: Vec<&str> = Vec::new();
+        for (g, ..) in params {
+            if !groups.contains(g) {
+                groups.push(g);
+            }
+        }
+        let mut sec = vec![0u8, 0x50, 0, 84];
+        let mut records: Vec<Vec<u8>> = Vec::new();
+        for (i, g) in groups.iter().enumerate() {
+            let mut r = vec![g.len() as u8, (-(i as i8 + 1)) as u8];
+            r.extend_from_slice(g.as_bytes());
+            records.push(r);
+        }
+        for (g, n, ty, dims, bytes) in params {
+            let gid = groups.iter().position(|x| x == g).unwrap() as u8 + 1;
+            let mut r = vec![n.len() as u8, gid];
+            r.extend_from_slice(n.as_bytes());
+            records.push(r);
+            let r = records.last_mut().unwrap();
+            // the offset field goes here: filled below
+            r.extend_from_slice(&[0, 0, *ty as u8, dims.len() as u8]);
+            r.extend_from_slice(dims);
+            r.extend_from_slice(bytes);
+        }
+        let last = records.len() - 1;
+        for (k, mut r) in records.into_iter().enumerate() {
+            let name_len = r[0] as usize;
+            let is_group = (r[1] as i8) < 0;
+            if is_group {
+                r.extend_from_slice(&[0, 0]);
+            }
+            r.push(0); // description length
+            let field = 2 + name_len;
+            let next = if k == last {
+                0
+            } else {
+                (r.len() - field) as u16
+            };
+            r[field..field + 2].copy_from_slice(&next.to_le_bytes());
+            sec.extend_from_slice(&r);
+        }
+        let blocks = sec.len().div_ceil(512);
+        sec[2] = blocks as u8;
+        sec.resize(blocks * 512, 0);
+        let data_start = (2 + blocks) as u16;
+        let mut h = vec![0u8; 512];
+        h[0] = 2;
+        h[1] = 0x50;
+        h[2..4].copy_from_slice(&points.to_le_bytes());
+        h[4..6].copy_from_slice(&analog.to_le_bytes());
+        h[6..8].copy_from_slice(&1u16.to_le_bytes());
+        h[8..10].copy_from_slice(&frames.to_le_bytes());
+        h[12..16].copy_from_slice(&scale.to_le_bytes());
+        h[16..18].copy_from_slice(&data_start.to_le_bytes());
+        h[20..24].copy_from_slice(&100f32.to_le_bytes());
+        let mut out = h;
+        out.extend_from_slice(&sec);
+        out.extend_from_slice(data);
+        out.resize(out.len().div_ceil(512) * 512, 0);
+        out
+    }
+
+    /// One point, one analog channel at 2 samples per frame, 2 frames, float storage.
+    pub(crate) fn one_point_one_channel(extra: &[P]) -> Vec<u8> {
+        let mut params: Vec<P> = vec![
+            ("POINT", "USED", 2, &[], i16s(&[1])),
+            ("POINT", "SCALE", 4, &[], f32s(&[-1.0])),
+            ("POINT", "RATE", 4, &[], f32s(&[100.0])),
+            ("ANALOG", "USED", 2, &[], i16s(&[1])),
+        ];
+        params.extend(extra.iter().cloned());
+        // per frame: x y z residual, then 2 analog samples
+        let frame = f32s(&[1.0, 2.0, 3.0, 0.0, 0.5, 0.25]);
+        let data = [frame.clone(), frame].concat();
+        tiny_c3d(1, 2, 2, -1.0, &params, &data)
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::tiny::*;
     use super::*;
 
     #[test]
@@ -951,6 +1089,107 @@ mod tests {
         assert!((v - 1.0).abs() < 1e-7, "{v}");
         assert_eq!(Processor::Mips.i16([0x01, 0x02]), 0x0102);
         assert_eq!(Processor::Intel.i16([0x01, 0x02]), 0x0201);
+    }
+
+    #[test]
+    fn tiny_c3d_reads() {
+        let b = one_point_one_channel(&[("ANALOG", "RATE", 4, &[], f32s(&[200.0]))]);
+        let c = C3dFile::read(&b).unwrap();
+        assert_eq!((c.layout.frames, c.layout.n_points), (2, 1));
+        assert_eq!(c.points[0][1], Some([1.0, 2.0, 3.0]));
+        assert_eq!(c.analog.channels, vec![vec![0.5, 0.25, 0.5, 0.25]]);
+    }
+
+    /// Found by the fuzzer (`study/examples/fuzz.rs`, target c3d): `ANALOG:RATE` =
+    /// f32::MAX made the rate ratio saturate to `usize::MAX`; `ratio × ANALOG:USED`
+    /// wrapped (overflow panic with overflow checks) and the analog section's capacity
+    /// overflowed. Now a ratio that does not count samples is
+    /// no candidate, and the header's samples per frame are used.
+    #[test]
+    fn huge_analog_rate_is_no_sample_count() {
+        for rate in [f32::MAX, 1e30, 3e9] {
+            let b = one_point_one_channel(&[("ANALOG", "RATE", 4, &[], f32s(&[rate]))]);
+            let c = C3dFile::read(&b).unwrap();
+            assert_eq!(c.layout.analog_samples_per_frame, 2, "{rate}");
+            assert_eq!(c.analog.channels[0].len(), 4);
+        }
+    }
+
+    /// Frame counts and data starts stored as floats can be anything up to 3.4e38: the
+    /// bytes they need are counted without wrapping (a wrapped count "fitted" the file,
+    /// then the reads ran past its end), and a count no file can hold never fits.
+    #[test]
+    fn huge_frame_counts_and_data_starts_do_not_wrap() {
+        for frames in [f32::MAX, 1.8446744e19, 4.2949673e9, 2147483648.0] {
+            let b = one_point_one_channel(&[("POINT", "FRAMES", 4, &[], f32s(&[frames]))]);
+            let (l, notes) = DataLayout::new_with_notes(&b, &ParamTable::parse(&b).unwrap())
+                .unwrap_or_else(|e| panic!("{frames}: {e}"));
+            assert_eq!(l.frames, 2, "{frames}");
+            assert!(
+                notes.iter().any(|n| n.contains("POINT:FRAMES")),
+                "{notes:?}"
+            );
+            assert!(C3dFile::read(&b).is_ok());
+        }
+        for start in [f32::MAX, 3.6028797e16] {
+            let b = one_point_one_channel(&[("POINT", "DATA_START", 4, &[], f32s(&[start]))]);
+            assert_eq!(C3dFile::read(&b).unwrap().layout.frames, 2, "{start}");
+        }
+    }
+
+    /// Found by the fuzzer (target c3d; a panic with overflow checks only): a group
+    /// record with id byte 0x80 (−128) was negated in `i8`.
+    #[test]
+    fn group_id_minus_128_is_no_group() {
+        let mut b = one_point_one_channel(&[]);
+        // the first record is the POINT group: its id byte at block 2 + 4 + 1
+        assert_eq!(b[512 + 5] as i8, -1);
+        b[512 + 5] = 0x80;
+        let t = ParamTable::parse(&b).unwrap();
+        assert!(!t.has_group("POINT") && t.get("#1", "USED").is_some());
+    }
+
+    /// Found by the fuzzer (target c3d; overflow checks only): a data start block of 0
+    /// (header word 9 or `POINT:DATA_START`) underflowed `block − 1` before it was
+    /// compared with the parameter block.
+    #[test]
+    fn data_start_block_zero_is_no_data_start() {
+        let b = one_point_one_channel(&[("POINT", "DATA_START", 2, &[], i16s(&[0]))]);
+        assert_eq!(C3dFile::read(&b).unwrap().layout.frames, 2);
+        let mut b = one_point_one_channel(&[]);
+        b[16] = 0;
+        b[17] = 0;
+        let e = C3dFile::read(&b).unwrap_err();
+        assert!(e.contains("no valid data start block (header 0"), "{e}");
+    }
+
+    /// Found while fuzzing (a hang, not a panic): no points, no analog channels and a
+    /// float `POINT:FRAMES` of 1e18 — zero bytes per frame, so every count "fits" — and
+    /// the reader looped over 1e18 empty frames. Such a count is taken only up to what
+    /// the header can state; beyond it, the header's count or an error.
+    #[test]
+    fn frames_of_no_data_are_not_counted_past_the_header() {
+        let params = |frames: f32| -> Vec<P> {
+            vec![
+                ("POINT", "USED", 2, &[], i16s(&[0])),
+                ("POINT", "SCALE", 4, &[], f32s(&[-1.0])),
+                ("POINT", "RATE", 4, &[], f32s(&[100.0])),
+                ("POINT", "FRAMES", 4, &[], f32s(&[frames])),
+            ]
+        };
+        // the header says 2 frames: taken
+        let b = tiny_c3d(0, 0, 2, -1.0, &params(1e18), &[]);
+        assert_eq!(C3dFile::read(&b).unwrap().layout.frames, 2);
+        // the header says none either: an error naming the count
+        let b = tiny_c3d(0, 0, 0, -1.0, &params(1e18), &[]);
+        let e = C3dFile::read(&b).unwrap_err();
+        assert!(
+            e.contains("999999984306749440 frames of no point and no analog data"),
+            "{e}"
+        );
+        // a count the header could state stays as it was
+        let b = tiny_c3d(0, 0, 0, -1.0, &params(60000.0), &[]);
+        assert_eq!(C3dFile::read(&b).unwrap().layout.frames, 60000);
     }
 
     #[test]

@@ -109,13 +109,22 @@ pub(crate) fn parse_events(params: &ParamTable, rate: f64, first_frame: usize) -
                 None => continue,
             }
         };
+        // An event without a finite time has no place on the trial's time line.
+        if !time_s.is_finite() {
+            continue;
+        }
+        // In f64, bounded to ±2^40 frames (far outside any trial) before the cast: a
+        // time of 1e30 s saturated to i64::MAX, and `+ 1` overflowed (as would the
+        // frame arithmetic of the event matching and `Trial::trim`).
+        const FAR: f64 = (1u64 << 40) as f64;
+        let frame = ((time_s * rate).round() + 1.0 - first_frame as f64).clamp(-FAR, FAR);
         let context = contexts.get(i).cloned().unwrap_or_default();
         out.push(GaitEvent {
             label: labels.get(i).cloned().unwrap_or_default(),
             side: Side::from_context(&context),
             context,
             time_s,
-            frame: (time_s * rate).round() as i64 + 1 - first_frame as i64,
+            frame: frame as i64,
         });
     }
     out.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
@@ -233,6 +242,43 @@ mod tests {
         assert!(e
             .iter()
             .all(|x| x.frame >= 0 && (x.frame as usize) < t.n_frames));
+    }
+
+    /// Found by the fuzzer (`study/examples/fuzz.rs`, target c3d; a panic with
+    /// overflow checks): an `EVENT:TIMES` of 3e38 s saturated the frame to i64::MAX and
+    /// `+ 1` overflowed. Now the frame is bounded and an event without a finite time is
+    /// dropped.
+    #[test]
+    fn absurd_event_times_neither_overflow_nor_place_events() {
+        use crate::trial::c3d::tiny::{f32s, i16s, one_point_one_channel};
+        let b = one_point_one_channel(&[
+            ("EVENT", "USED", 2, &[], i16s(&[4])),
+            // (minutes, seconds) per event
+            (
+                "EVENT",
+                "TIMES",
+                4,
+                &[2, 4],
+                f32s(&[0.0, 0.01, 0.0, 3e38, 0.0, f32::NAN, -3e38, 0.0]),
+            ),
+            ("EVENT", "LABELS", -1, &[11, 4], b"Foot Strike".repeat(4)),
+            ("EVENT", "CONTEXTS", -1, &[4, 4], b"Left".repeat(4)),
+        ]);
+        let params = ParamTable::parse(&b).unwrap();
+        let e = parse_events(&params, 100.0, 1);
+        let frames: Vec<i64> = e.iter().map(|x| x.frame).collect();
+        assert_eq!(frames, vec![-(1 << 40), 1, 1 << 40]);
+        // the event matching's arithmetic on them does not overflow either
+        let iv = vec![ContactInterval {
+            side: Side::Left,
+            start: 0,
+            end: 2,
+            plates: vec![1],
+            cut_at_start: false,
+            cut_at_end: false,
+        }];
+        let c = compare_events(&iv, &e, 5);
+        assert_eq!((c.total, c.matched), (3, 1));
     }
 
     #[test]

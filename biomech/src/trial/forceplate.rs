@@ -266,7 +266,9 @@ pub(crate) fn parse_plates(
                 None
             }
         });
-    let mut plates = Vec::with_capacity(n);
+    // not `n`: a float FORCE_PLATFORM:USED can claim 1e18 plates (the loop below stops
+    // at the first plate TYPE lacks)
+    let mut plates = Vec::with_capacity(n.min(types.len()));
     let mut type4_seen = 0usize;
     for i in 0..n {
         let number = i + 1;
@@ -727,6 +729,47 @@ mod tests {
             }
         }
         assert_eq!(stepped, 3);
+    }
+
+    /// Found by the fuzzer (`study/examples/fuzz.rs`, target c3d): a float
+    /// `FORCE_PLATFORM:USED` of ~1e9 made the plate parser reserve room for that many
+    /// plates (a 397 GB allocation, the process aborted) after the lab frame had looped
+    /// over them. Now both stop where the file's plate entries do.
+    #[test]
+    fn absurd_plate_count_is_bounded_by_the_plate_entries() {
+        use super::super::{Trial, TrialOptions};
+        use crate::trial::c3d::tiny::{f32s, i16s, one_point_one_channel};
+        let corners = [
+            1.0, 1.0, 0.0, -1.0, 1.0, 0.0, -1.0, -1.0, 0.0, 1.0, -1.0, 0.0f32,
+        ];
+        for used in [1e9f32, 1e18, f32::MAX] {
+            let b = one_point_one_channel(&[
+                ("FORCE_PLATFORM", "USED", 4, &[], f32s(&[used])),
+                ("FORCE_PLATFORM", "TYPE", 2, &[1], i16s(&[2])),
+                ("FORCE_PLATFORM", "CORNERS", 4, &[3, 4, 1], f32s(&corners)),
+                (
+                    "FORCE_PLATFORM",
+                    "ORIGIN",
+                    4,
+                    &[3, 1],
+                    f32s(&[0.0, 0.0, -40.0]),
+                ),
+                (
+                    "FORCE_PLATFORM",
+                    "CHANNEL",
+                    2,
+                    &[6, 1],
+                    i16s(&[1, 1, 1, 1, 1, 1]),
+                ),
+            ]);
+            let e = Trial::from_c3d_bytes(&b, "plates.c3d", &TrialOptions::default())
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("plates.c3d") && e.contains("force plate 2") && e.contains("TYPE"),
+                "{used}: {e}"
+            );
+        }
     }
 
     #[test]

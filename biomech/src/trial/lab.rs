@@ -171,7 +171,8 @@ fn plate_normals(params: &ParamTable, n_plates: usize) -> (Vec<PlateNormal>, Vec
         .map(|p| p.floats())
         .unwrap_or_default();
     let mut corners = Vec::new();
-    let normals = (0..n_plates)
+    // plates beyond CORNERS have none (a float FORCE_PLATFORM:USED can claim 1e18)
+    let normals = (0..n_plates.min(raw.len() / 12))
         .filter_map(|i| {
             let c = |k: usize| {
                 let b = 12 * i + 3 * k;
