@@ -410,7 +410,12 @@ impl Coordinator for Service {
         )?;
         let contents: BTreeMap<String, Vec<u8>> =
             r.inputs.into_iter().map(|i| (i.name, i.content)).collect();
-        let prepared = spec::prepare(&r.spec_toml, &file, &contents).map_err(Error::from)?;
+        // Parsing, validating and hashing the inputs is CPU work: off the async runtime.
+        let (text, f) = (r.spec_toml, file.clone());
+        let prepared = tokio::task::spawn_blocking(move || spec::prepare(&text, &f, &contents))
+            .await
+            .map_err(|e| Error::Transport(format!("{file}: preparing the study: {e}")))?
+            .map_err(Error::from)?;
         limits::check_inputs(&self.limits, &file, prepared.spec.trials.len(), [])?;
         if let Some(why) = prepared.spec.kind().ok().and_then(|k| k.missing()) {
             tracing::warn!(
