@@ -471,17 +471,20 @@ pub async fn watch(src: &Source, study: &str) -> Result<StudyInfo> {
     }
 }
 
-/// Cancels a study.
-/// `extend`: raises a stored Monte Carlo study's N ([`queue::Queue::extend`]).
-pub async fn extend(db: &Path, study: &str, n: u64) -> Result<queue::ExtendOutcome> {
+/// The queue of a database that must exist already (a command on a stored study).
+async fn open_existing(db: &Path) -> Result<queue::Queue> {
     if !db.exists() {
         return Err(Error::NotFound(format!(
             "{}: no such database",
             db.display()
         )));
     }
-    let q = queue::Queue::open(db, QueueConfig::default()).await?;
-    q.extend(study, n).await
+    queue::Queue::open(db, QueueConfig::default()).await
+}
+
+/// `extend`: raises a stored Monte Carlo study's N ([`queue::Queue::extend`]).
+pub async fn extend(db: &Path, study: &str, n: u64) -> Result<queue::ExtendOutcome> {
+    open_existing(db).await?.extend(study, n).await
 }
 
 /// `delete STUDY`: through the serving coordinator, or on a database no coordinator
@@ -489,13 +492,7 @@ pub async fn extend(db: &Path, study: &str, n: u64) -> Result<queue::ExtendOutco
 pub async fn delete(src: &Source, study: &str) -> Result<queue::DeleteOutcome> {
     match src {
         Source::Db(p) => {
-            if !p.exists() {
-                return Err(Error::NotFound(format!(
-                    "{}: no such database",
-                    p.display()
-                )));
-            }
-            let q = queue::Queue::open(p, QueueConfig::default()).await?;
+            let q = open_existing(p).await?;
             q.delete(study).await
         }
         Source::Coordinator(url) => {
@@ -516,16 +513,11 @@ pub async fn delete(src: &Source, study: &str) -> Result<queue::DeleteOutcome> {
     }
 }
 
+/// Cancels a study.
 pub async fn cancel(src: &Source, study: &str) -> Result<u64> {
     match src {
         Source::Db(p) => {
-            if !p.exists() {
-                return Err(Error::NotFound(format!(
-                    "{}: no such database",
-                    p.display()
-                )));
-            }
-            let q = queue::Queue::open(p, QueueConfig::default()).await?;
+            let q = open_existing(p).await?;
             q.cancel(study).await
         }
         Source::Coordinator(url) => {
