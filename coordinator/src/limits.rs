@@ -4,7 +4,6 @@
 
 use std::collections::BTreeMap;
 
-use crate::queue::{LeaseKey, StoredResult};
 use crate::{Error, Result};
 
 /// The limits a coordinator enforces on what callers send.
@@ -69,12 +68,20 @@ pub fn check_worker_name(l: &Limits, name: &str) -> Result<()> {
     Ok(())
 }
 
+/// One job result as a worker sent it (`job` names it in errors).
+pub struct ResultView<'a> {
+    pub job: String,
+    pub metrics: &'a BTreeMap<String, f64>,
+    pub artifact: Option<&'a [u8]>,
+    pub run_seconds: f64,
+}
+
 /// Checks one job result before anything is stored: the number and length of metric
 /// names, finite values, and the artifact's size.
-pub fn check_result(l: &Limits, k: &LeaseKey, r: &StoredResult) -> Result<()> {
-    let job = format!("job {} of study {}", k.index, k.study_id);
-    check_metrics(l, &job, &r.metrics)?;
-    if let Some(a) = &r.artifact {
+pub fn check_result(l: &Limits, r: &ResultView<'_>) -> Result<()> {
+    let job = &r.job;
+    check_metrics(l, job, r.metrics)?;
+    if let Some(a) = r.artifact {
         if a.len() > l.max_artifact_bytes {
             return Err(Error::Limit(format!(
                 "{job}: the artifact has {} bytes, more than the limit of {} (--max-artifact-bytes)",
@@ -182,24 +189,30 @@ pub fn escaped(s: &str) -> String {
 mod tests {
     use super::*;
 
-    fn key() -> LeaseKey {
-        LeaseKey {
-            study_id: 1,
-            index: 7,
-            attempt: 1,
-            secret: 0,
-        }
+    /// A result of job 7 with these metrics and artifact.
+    fn check(
+        l: &Limits,
+        metrics: &BTreeMap<String, f64>,
+        artifact: Option<Vec<u8>>,
+        run_seconds: f64,
+    ) -> Result<()> {
+        check_result(
+            l,
+            &ResultView {
+                job: "job 7 of study 1".into(),
+                metrics,
+                artifact: artifact.as_deref(),
+                run_seconds,
+            },
+        )
     }
 
     #[test]
     fn non_finite_metrics_are_refused_by_name() {
         let l = Limits::default();
         for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-            let r = StoredResult {
-                metrics: BTreeMap::from([("r_fz".to_string(), v)]),
-                ..Default::default()
-            };
-            let e = check_result(&l, &key(), &r).unwrap_err().to_string();
+            let m = BTreeMap::from([("r_fz".to_string(), v)]);
+            let e = check(&l, &m, None, 0.0).unwrap_err().to_string();
             assert!(e.contains("r_fz") && e.contains("job 7"), "{e}");
         }
     }
@@ -212,30 +225,21 @@ mod tests {
             max_artifact_bytes: 10,
             ..Default::default()
         };
-        let many = StoredResult {
-            metrics: (0..4).map(|i| (format!("m{i}"), 1.0)).collect(),
-            ..Default::default()
-        };
-        let e = check_result(&l, &key(), &many).unwrap_err().to_string();
+        let many: BTreeMap<String, f64> = (0..4).map(|i| (format!("m{i}"), 1.0)).collect();
+        let e = check(&l, &many, None, 0.0).unwrap_err().to_string();
         assert!(e.contains("--max-metrics-per-job"), "{e}");
-        let long = StoredResult {
-            metrics: BTreeMap::from([("a_long_name".to_string(), 1.0)]),
-            ..Default::default()
-        };
-        let e = check_result(&l, &key(), &long).unwrap_err().to_string();
+        let long = BTreeMap::from([("a_long_name".to_string(), 1.0)]);
+        let e = check(&l, &long, None, 0.0).unwrap_err().to_string();
         assert!(e.contains("--max-metric-name-bytes"), "{e}");
-        let big = StoredResult {
-            artifact: Some(vec![0; 11]),
-            ..Default::default()
-        };
-        let e = check_result(&l, &key(), &big).unwrap_err().to_string();
+        let none = BTreeMap::new();
+        let e = check(&l, &none, Some(vec![0; 11]), 0.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--max-artifact-bytes"), "{e}");
-        let ok = StoredResult {
-            metrics: BTreeMap::from([("m".to_string(), 0.5)]),
-            artifact: Some(vec![0; 10]),
-            run_seconds: 1.0,
-        };
-        check_result(&l, &key(), &ok).unwrap();
+        let e = check(&l, &none, None, f64::NAN).unwrap_err().to_string();
+        assert!(e.contains("run_seconds"), "{e}");
+        let ok = BTreeMap::from([("m".to_string(), 0.5)]);
+        check(&l, &ok, Some(vec![0; 10]), 1.0).unwrap();
     }
 
     #[test]

@@ -1478,7 +1478,15 @@ impl Writer {
         let t = now();
         self.registered(worker, t).await?;
         for (k, res) in &done {
-            crate::limits::check_result(&self.config.limits, k, res)?;
+            crate::limits::check_result(
+                &self.config.limits,
+                &crate::limits::ResultView {
+                    job: format!("job {} of study {}", k.index, k.study_id),
+                    metrics: &res.metrics,
+                    artifact: res.artifact.as_deref(),
+                    run_seconds: res.run_seconds,
+                },
+            )?;
         }
         let mut current = Vec::with_capacity(done.len());
         for (k, _) in &done {
