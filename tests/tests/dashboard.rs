@@ -206,7 +206,19 @@ impl Executor for MarkupFail {
 async fn markup_in_errors_and_names_is_escaped() {
     let _serial = SERIAL.lock().await;
     let mut c = start_cluster(0, 1, Arc::new(MarkupFail)).await;
-    c.add_worker("<img src=x onerror=alert(1)>", 2, Arc::new(MarkupFail));
+    // Registration now refuses such a name (`limits::check_worker_name`); a database
+    // written by an older release may still hold one, and the pages escape it.
+    c.server
+        .queue
+        .register_worker(
+            "<img src=x onerror=alert(1)>-00000001",
+            "<img src=x onerror=alert(1)>",
+            2,
+            vec![],
+        )
+        .await
+        .unwrap();
+    c.add_worker("markup", 2, Arc::new(MarkupFail));
     c.submit(&grid_spec("esc", "systematic", 6, ""), b"t").await;
     c.wait_finished("esc", Duration::from_secs(60)).await;
     let d = dashboard(&c, false).await;
