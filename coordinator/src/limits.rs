@@ -129,20 +129,12 @@ pub fn check_metrics(l: &Limits, job: &str, m: &BTreeMap<String, f64>) -> Result
     Ok(())
 }
 
-/// The study inputs a submission carries: how many trials, and each input's size.
-pub fn check_inputs<'a>(
+/// The inputs a submission carries: each one's size.
+pub fn check_input_sizes<'a>(
     l: &Limits,
     file: &str,
-    trials: usize,
     inputs: impl IntoIterator<Item = (&'a str, usize)>,
 ) -> Result<()> {
-    if trials > l.max_trials_per_study {
-        return Err(Error::Limit(format!(
-            "{file}: `trials` names {trials} trials, more than the limit of {} per study \
-             (--max-trials-per-study)",
-            l.max_trials_per_study
-        )));
-    }
     for (name, size) in inputs {
         if size as u64 > l.max_input_bytes {
             return Err(Error::Limit(format!(
@@ -151,6 +143,18 @@ pub fn check_inputs<'a>(
                 l.max_input_bytes
             )));
         }
+    }
+    Ok(())
+}
+
+/// How many trials a study names.
+pub fn check_trial_count(l: &Limits, file: &str, trials: usize) -> Result<()> {
+    if trials > l.max_trials_per_study {
+        return Err(Error::Limit(format!(
+            "{file}: `trials` names {trials} trials, more than the limit of {} per study \
+             (--max-trials-per-study)",
+            l.max_trials_per_study
+        )));
     }
     Ok(())
 }

@@ -430,28 +430,26 @@ impl Queue {
         // A restart costs no attempts: a lease held when the coordinator stopped gets one
         // full TTL from now before it can expire (its worker may still be running it and
         // will heartbeat or complete as soon as it reaches the coordinator again).
-        let grace = sqlx::query(
-            "UPDATE jobs SET lease_expires = MAX(COALESCE(lease_expires, 0), ?) WHERE state = 'leased'",
+        // The leases carried through the restart are remembered: one nobody claims
+        // (heartbeat, complete, fail) before its grace ends may never have reached its
+        // worker (the coordinator stopped between committing the lease and sending it),
+        // so it goes back untried instead of being charged as a failed attempt.
+        let unclaimed: HashSet<(i64, u64, u64)> = sqlx::query_as::<_, (i64, i64, i64)>(
+            "UPDATE jobs SET lease_expires = MAX(COALESCE(lease_expires, 0), ?) WHERE state = 'leased'
+             RETURNING study_id, idx, attempt",
         )
         .bind(now() + config.lease_ttl.as_secs_f64())
-        .execute(&mut conn)
-        .await?
-        .rows_affected();
-        if grace > 0 {
-            tracing::info!(leases = grace, "restart: held leases get one TTL of grace");
-        }
-        // Which leases were carried through the restart: one nobody claims (heartbeat,
-        // complete, fail) before its grace ends may never have reached its worker (the
-        // coordinator stopped between committing the lease and sending it), so it goes
-        // back untried instead of being charged as a failed attempt.
-        let unclaimed: HashSet<(i64, u64, u64)> = sqlx::query_as::<_, (i64, i64, i64)>(
-            "SELECT study_id, idx, attempt FROM jobs WHERE state = 'leased'",
-        )
         .fetch_all(&mut conn)
         .await?
         .into_iter()
         .map(|(s, i, a)| (s, i as u64, a as u64))
         .collect();
+        if !unclaimed.is_empty() {
+            tracing::info!(
+                leases = unclaimed.len(),
+                "restart: held leases get one TTL of grace"
+            );
+        }
         let read = SqlitePoolOptions::new()
             .max_connections(4)
             .connect_with(options(path).read_only(true))
@@ -510,9 +508,10 @@ impl Queue {
     /// one comes back `enumerating`; its jobs are then stored in the background
     /// ([`ENUMERATE_CHUNK`]).
     pub async fn submit(&self, study: PreparedStudy) -> Result<SubmitOutcome> {
-        let spec = study.spec.clone();
+        // Kept for the background enumeration of a large study only.
+        let spec = (study.job_count > ENUMERATE_CHUNK).then(|| study.spec.clone());
         let o = self.call(|r| Cmd::Submit(Box::new(study), r)).await?;
-        if o.enumerating {
+        if let (true, Some(spec)) = (o.enumerating, spec) {
             self.spawn_enumeration(o.study_id, spec);
         }
         Ok(o)
@@ -1046,7 +1045,7 @@ impl Writer {
     }
 
     async fn extend(&mut self, name: &str, n_new: u64) -> Result<ExtendOutcome> {
-        let row = sqlx::query("SELECT id, spec_json, job_count FROM studies WHERE name = ?")
+        let row = sqlx::query("SELECT id, spec_json, job_count, state FROM studies WHERE name = ?")
             .bind(name)
             .fetch_optional(&mut self.conn)
             .await?
@@ -1054,6 +1053,13 @@ impl Writer {
         let id: i64 = row.get(0);
         let spec_json: String = row.get(1);
         let job_count = row.get::<i64, _>(2) as u64;
+        // Its jobs beyond the stored ones are still being stored: the new range would
+        // collide with theirs.
+        if row.get::<String, _>(3) == StudyState::Enumerating.as_str() {
+            return Err(Error::Conflict(format!(
+                "study `{name}` is still enumerating its jobs: extend it once it is active"
+            )));
+        }
         let ext = crate::spec::extend_monte_carlo(&spec_json, name, n_new)?;
         let (old_n, hash) = (ext.old_n, ext.hash);
         let total = crate::spec::job_count(&ext.spec);
@@ -1396,11 +1402,11 @@ impl Writer {
         Ok(())
     }
 
-    /// Whether `k` is the job's current attempt (leased, or done by it). If it is, the
-    /// caller must be its holder with its secret, or the whole request is refused with
-    /// PERMISSION_DENIED before anything changes. A stale attempt is `false`: such a
-    /// request is answered as before (rejected, lost) and changes nothing either.
-    async fn current_lease(&mut self, worker: &str, k: &LeaseKey) -> Result<bool> {
+    /// The job's state (`Leased`, or `Done` by this attempt) when `k` is its current
+    /// attempt. Then the caller must be its holder with its secret, or the whole request
+    /// is refused with PERMISSION_DENIED before anything changes. A stale attempt is
+    /// `None`: such a request is answered as before (rejected, lost), changing nothing.
+    async fn current_lease(&mut self, worker: &str, k: &LeaseKey) -> Result<Option<JobState>> {
         let row = sqlx::query(
             "SELECT state, attempt, worker, lease_secret FROM jobs WHERE study_id = ? AND idx = ?",
         )
@@ -1409,13 +1415,15 @@ impl Writer {
         .fetch_optional(&mut self.conn)
         .await?;
         let Some(r) = row else {
-            return Ok(false);
+            return Ok(None);
         };
-        let state: String = r.get(0);
-        if r.get::<i64, _>(1) as u64 != k.attempt
-            || (state != JobState::Leased.as_str() && state != JobState::Done.as_str())
-        {
-            return Ok(false);
+        let state = match r.get::<String, _>(0).as_str() {
+            "leased" => JobState::Leased,
+            "done" => JobState::Done,
+            _ => return Ok(None),
+        };
+        if r.get::<i64, _>(1) as u64 != k.attempt {
+            return Ok(None);
         }
         let holder: Option<String> = r.get(2);
         let secret: Option<String> = r.get(3);
@@ -1436,7 +1444,7 @@ impl Writer {
             )));
         }
         self.unclaimed.remove(&(k.study_id, k.index, k.attempt));
-        Ok(true)
+        Ok(Some(state))
     }
 
     async fn heartbeat(&mut self, worker: &str, keys: Vec<LeaseKey>) -> Result<Vec<LeaseKey>> {
@@ -1449,23 +1457,16 @@ impl Writer {
         }
         let mut lost = Vec::new();
         for (k, current) in keys.into_iter().zip(current) {
-            if !current {
+            if current != Some(JobState::Leased) {
                 lost.push(k);
                 continue;
             }
-            let n = sqlx::query(
-                "UPDATE jobs SET lease_expires = ? WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'",
-            )
-            .bind(expires)
-            .bind(k.study_id)
-            .bind(k.index as i64)
-            .bind(k.attempt as i64)
-            .execute(&mut self.conn)
-            .await?
-            .rows_affected();
-            if n == 0 {
-                lost.push(k);
-            }
+            sqlx::query("UPDATE jobs SET lease_expires = ? WHERE study_id = ? AND idx = ?")
+                .bind(expires)
+                .bind(k.study_id)
+                .bind(k.index as i64)
+                .execute(&mut self.conn)
+                .await?;
         }
         Ok(lost)
     }
@@ -1495,7 +1496,11 @@ impl Writer {
         let mut out = Vec::with_capacity(done.len());
         let mut touched = Vec::new();
         for ((k, res), current) in done.into_iter().zip(current) {
-            if !current {
+            if current == Some(JobState::Done) {
+                out.push(CompletionOutcome::Duplicate);
+                continue;
+            }
+            if current.is_none() {
                 tracing::warn!(
                     worker = %crate::limits::escaped(worker),
                     study = k.study_id,
@@ -1540,30 +1545,9 @@ impl Writer {
                 out.push(CompletionOutcome::Accepted);
                 touched.push(k.study_id);
             } else {
-                let row =
-                    sqlx::query("SELECT state, attempt FROM jobs WHERE study_id = ? AND idx = ?")
-                        .bind(k.study_id)
-                        .bind(k.index as i64)
-                        .fetch_optional(&mut self.conn)
-                        .await?;
-                let dup = row
-                    .map(|r| {
-                        r.get::<String, _>(0) == JobState::Done.as_str()
-                            && r.get::<i64, _>(1) as u64 == k.attempt
-                    })
-                    .unwrap_or(false);
-                if dup {
-                    out.push(CompletionOutcome::Duplicate);
-                } else {
-                    tracing::warn!(
-                        worker,
-                        study = k.study_id,
-                        index = k.index,
-                        attempt = k.attempt,
-                        "stale completion rejected"
-                    );
-                    out.push(CompletionOutcome::Rejected);
-                }
+                // Leased before this request, done since: the same completion twice in
+                // one batch.
+                out.push(CompletionOutcome::Duplicate);
             }
         }
         touched.sort_unstable();
@@ -1663,15 +1647,7 @@ impl Writer {
     ) -> Result<FailOutcome> {
         let t = now();
         self.registered(worker, t).await?;
-        let held = self.current_lease(worker, &k).await?
-            && sqlx::query("SELECT 1 FROM jobs WHERE study_id = ? AND idx = ? AND attempt = ? AND state = 'leased'")
-                .bind(k.study_id)
-                .bind(k.index as i64)
-                .bind(k.attempt as i64)
-                .fetch_optional(&mut self.conn)
-                .await?
-                .is_some();
-        if !held {
+        if self.current_lease(worker, &k).await? != Some(JobState::Leased) {
             return Ok(FailOutcome::Rejected);
         }
         if mode == FailMode::Release {
@@ -1777,10 +1753,10 @@ impl Writer {
             .await?
             .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
         let sid: i64 = row.get(0);
-        let state: String = row.get(1);
-        if state == StudyState::Active.as_str() {
+        let state = StudyState::parse(&row.get::<String, _>(1))?;
+        if state.is_open() {
             return Err(Error::Conflict(format!(
-                "study `{name}` is active: cancel it first (`coordinator cancel {name}`), \
+                "study `{name}` is {state}: cancel it first (`coordinator cancel {name}`), \
                  then delete it"
             )));
         }

@@ -80,7 +80,7 @@ fn lease_ref(k: &LeaseKey) -> pb::LeaseRef {
 
 fn result_from_pb(r: pb::JobResult) -> StoredResult {
     StoredResult {
-        metrics: r.metrics.into_iter().map(|m| (m.name, m.value)).collect(),
+        metrics: pb::metrics_from_pb(r.metrics),
         artifact: r.artifact,
         run_seconds: r.run_seconds,
     }
@@ -88,14 +88,7 @@ fn result_from_pb(r: pb::JobResult) -> StoredResult {
 
 fn result_to_pb(r: &StoredResult) -> pb::JobResult {
     pb::JobResult {
-        metrics: r
-            .metrics
-            .iter()
-            .map(|(k, v)| pb::Metric {
-                name: k.clone(),
-                value: *v,
-            })
-            .collect(),
+        metrics: pb::metrics_to_pb(&r.metrics),
         artifact: r.artifact.clone(),
         run_seconds: r.run_seconds,
     }
@@ -402,10 +395,9 @@ impl Coordinator for Service {
         } else {
             r.spec_path
         };
-        limits::check_inputs(
+        limits::check_input_sizes(
             &self.limits,
             &file,
-            0,
             r.inputs.iter().map(|i| (i.name.as_str(), i.content.len())),
         )?;
         let contents: BTreeMap<String, Vec<u8>> =
@@ -416,7 +408,7 @@ impl Coordinator for Service {
             .await
             .map_err(|e| Error::Transport(format!("{file}: preparing the study: {e}")))?
             .map_err(Error::from)?;
-        limits::check_inputs(&self.limits, &file, prepared.spec.trials.len(), [])?;
+        limits::check_trial_count(&self.limits, &file, prepared.spec.trials.len())?;
         if let Some(why) = prepared.spec.kind().ok().and_then(|k| k.missing()) {
             tracing::warn!(
                 study = %prepared.spec.name,

@@ -19,3 +19,18 @@ pub mod v1 {
 }
 
 pub use v1::*;
+
+/// A result's metrics as sent (name order).
+pub fn metrics_to_pb(m: &std::collections::BTreeMap<String, f64>) -> Vec<Metric> {
+    m.iter()
+        .map(|(k, v)| Metric {
+            name: k.clone(),
+            value: *v,
+        })
+        .collect()
+}
+
+/// A result's metrics as received.
+pub fn metrics_from_pb(m: Vec<Metric>) -> std::collections::BTreeMap<String, f64> {
+    m.into_iter().map(|m| (m.name, m.value)).collect()
+}

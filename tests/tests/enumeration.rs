@@ -84,6 +84,12 @@ async fn a_large_study_enumerates_in_chunks_while_heartbeats_are_answered() {
     assert!(o.enumerating, "{n} jobs > one chunk of {ENUMERATE_CHUNK}");
     let s = q.status(Some("big")).await.unwrap().remove(0);
     assert_eq!(s.state, StudyState::Enumerating, "{s:?}");
+    // Neither extended (its range would collide with the chunks still to come) nor
+    // deleted while it enumerates.
+    let e = q.extend("big", n + 10).await.unwrap_err().to_string();
+    assert!(e.contains("still enumerating"), "{e}");
+    let e = q.delete("big").await.unwrap_err().to_string();
+    assert!(e.contains("cancel it first"), "{e}");
     // Leasing skips it until it is complete.
     q.register_worker("other-1", "other", 1, vec![])
         .await

@@ -9,7 +9,7 @@
 //! On shutdown it stops leasing and waits for its running jobs up to a grace period;
 //! what is still running then is released.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -471,14 +471,7 @@ async fn complete(
             Some(pb::Completion {
                 lease: Some(f.lease.clone()),
                 result: Some(pb::JobResult {
-                    metrics: o
-                        .metrics
-                        .iter()
-                        .map(|(k, v)| pb::Metric {
-                            name: k.clone(),
-                            value: *v,
-                        })
-                        .collect(),
+                    metrics: pb::metrics_to_pb(&o.metrics),
                     artifact: o.artifact.clone(),
                     run_seconds: f.seconds,
                 }),
@@ -564,11 +557,7 @@ async fn fetch_baseline(
         .await?
         .into_inner();
     let b = JobOutput {
-        metrics: r
-            .metrics
-            .into_iter()
-            .map(|m| (m.name, m.value))
-            .collect::<BTreeMap<_, _>>(),
+        metrics: pb::metrics_from_pb(r.metrics),
         artifact: r.artifact,
     };
     // One entry per study a worker has run; a long-lived worker forgets old ones.
@@ -610,7 +599,7 @@ async fn start_job(
 ) -> std::result::Result<(), tonic::Status> {
     let lease = lease_of(&j);
     st.running.insert((j.study_id, j.index), lease.clone());
-    match prepare_job(st, client, &j, &lease).await {
+    match prepare_job(st, client, &j).await {
         Ok(Some(input)) => {
             run_job(st, input, lease);
             Ok(())
@@ -644,9 +633,8 @@ async fn prepare_job(
     st: &mut State,
     client: &mut Client,
     j: &pb::Job,
-    lease: &pb::LeaseRef,
 ) -> std::result::Result<Option<std::result::Result<JobInput, String>>, tonic::Status> {
-    let lease = lease.clone();
+    let lease = lease_of(j);
     let mut inputs = Vec::with_capacity(j.inputs.len());
     for r in &j.inputs {
         match fetch_input(st, client, r).await {
