@@ -653,10 +653,11 @@ async fn chaos_random_sigkills_of_workers_and_coordinator_change_nothing() {
                     w.name,
                     explain_charges(&BTreeSet::from([w.name.clone()]), &coord, &outages, &fleet)
                 );
-                // Nothing released: every lease it got is done or still held.
-                assert_eq!(
-                    at_death.leases,
-                    at_death.done + at_death.held,
+                // Every lease it got is done, still held, or was given back untried (a
+                // start cut off by an outage, or a lease the restart found unclaimed):
+                // never charged while it was alive (asserted above).
+                assert!(
+                    at_death.leases >= at_death.done + at_death.held,
                     "{at_death:?}"
                 );
                 kills.push(Kill {
