@@ -96,10 +96,19 @@ pub fn check_tracking(
             1f64.to_degrees()
         }
     };
+    // Rotations are compared modulo a turn (a heading may start a turn apart), as the
+    // I2S kinds do.
+    let diff = |x: f64, y: f64, k: usize| {
+        if model.coords[k].kind == i2s_biomech::model::JointKind::Slide {
+            x - y
+        } else {
+            i2s_biomech::numeric::wrap_angle(x - y)
+        }
+    };
     let rms = |a: &[Vec<f64>], k: usize| {
         (a.iter()
             .zip(reference)
-            .map(|(x, y)| (x[k] - y[k]).powi(2))
+            .map(|(x, y)| diff(x[k], y[k], k).powi(2))
             .sum::<f64>()
             / reference.len() as f64)
             .sqrt()
@@ -119,7 +128,7 @@ pub fn check_tracking(
                 .q_filtered
                 .iter()
                 .zip(reference)
-                .map(|(x, y)| x[k] - y[k])
+                .map(|(x, y)| diff(x[k], y[k], k))
                 .sum::<f64>()
                 / reference.len() as f64)
                 * unit(k),
