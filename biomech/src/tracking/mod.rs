@@ -39,6 +39,22 @@
 //! coordinates on its chain, all linearised at the predicted state
 //! (`r ← r − H (x − x̄)`, so the blocks equal one joint update).
 //!
+//! **Measurement noise** (`gyro_sd` 0.005 rad/s, `acc_sd` 0.3 m/s², `heading_sd` 0.1
+//! rad): the accelerometer and heading deviations are far above the MTi-1's own noise on
+//! purpose. The tracker assumes the nominal placement, and an I2S error of a few degrees
+//! turns gravity by g·sin θ ≈ 1 m/s² and the heading by θ ≈ 0.1 rad on that sensor. A
+//! filter that states 0.05 m/s² and 0.02 rad (the first defaults) is overconfident by
+//! 20× there: it bends the root to reconcile the sensors. Measured on the bundled walk,
+//! Monte Carlo ±6° (30 samples, `coordinator run`): with those the pelvis' rotation,
+//! list and tilt were off by 9.4°, 4.9° and 3.7° RMS (up to 37° in one sample) for 6° of
+//! sensor error, 3 tracks diverged and the mean r of Fz was .82; with these, 3.9°, 3.0°
+//! and 0.9°, none diverged, r Fz .98 (thesis table 4.10: .99). Error-free they also
+//! follow the marker-based reference's GRF better (bundled r Fz .993 against .992, My
+//! .983 against .973); the price is the left hip rotation on two of the thesis' walks,
+//! 1.3–1.7° instead of 0.5–0.7° (a constant offset: the heading rows pinned it). A
+//! one-step Huber down-weighting of outlying rows was measured too: it helps the tight
+//! filter (r Fz .82 → .92) but does nothing at these deviations, so it is not kept.
+//!
 //! **Foot contact** (thesis §4.1.2): while the foot's own sensor says it rests
 //! (`‖y_ω‖ < contact_gyro_max` = 1 rad/s and `|‖y_a‖ − g| < contact_acc_max` = 2 m/s² for
 //! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.2 m/s) and
@@ -68,7 +84,7 @@
 //! ground. In mid-stride the first sample's accelerometers include the motion, so the
 //! start is off by degrees; a whole-body tilt and heading error then decays slowly
 //! (noise-free on the bundled walk about 1° of pelvis heading remains after one pass);
-//! `passes = 2` restarts from the smoothed first state and halves it.
+//! `passes = 2` (the default) restarts from the smoothed first state and halves it.
 //!
 //! **Smoothing**: an optional Rauch–Tung–Striebel backward pass over the stored
 //! predictions (offline data allows it; the thesis' forward EKF did not use it). On the
@@ -153,12 +169,12 @@ impl Default for TrackerSettings {
     fn default() -> Self {
         TrackerSettings {
             smoother: true,
-            passes: 1,
+            passes: 2,
             jerk_rotation: 100.0,
             jerk_translation: 20.0,
             gyro_sd: 0.005,
-            acc_sd: 0.05,
-            heading_sd: 0.02,
+            acc_sd: 0.3,
+            heading_sd: 0.1,
             contact_gyro_max: 1.0,
             contact_acc_max: 2.0,
             contact_min_samples: 4,
