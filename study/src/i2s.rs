@@ -595,4 +595,109 @@ mod tests {
             assert!(m.contains_key(k), "{k}");
         }
     }
+
+    /// Thesis §4.2.3 (tables 4.7/4.8) on a reduced systematic grid of the bundled walk:
+    /// one right-leg sensor at a time, θ_seg and θ_lat ∈ {−10, 0, 10}°, against its
+    /// configuration's error-free track. Asserted, as they hold for this pipeline:
+    /// - at the pelvis, θ_lat explains e_R more than θ_seg for Fx and Fz, in both
+    ///   configurations, and the pelvis gives nearly the same mean r (within .03) in both;
+    /// - at the anterior shank, θ_lat dominates Fx and Fz;
+    /// - at the thigh, θ_lat dominates My in both configurations.
+    ///
+    /// The findings that do not hold here (θ_seg dominating at the lateral thigh and
+    /// shank, My at the pelvis; README "I2S studies") are printed, not asserted.
+    #[test]
+    fn thesis_findings_on_a_reduced_systematic_grid() {
+        use i2s_biomech::numeric::stats::pearson;
+        let ctx = context();
+        let s = PipelineSettings::default();
+        let comps = ["fx", "fz", "my"];
+        let groups = [
+            ("pelvis", Configuration::Anterior),
+            ("pelvis", Configuration::Lateral),
+            ("thigh_r", Configuration::Anterior),
+            ("thigh_r", Configuration::Lateral),
+            ("shank_r", Configuration::Anterior),
+        ];
+        let angles = [-10.0, 0.0, 10.0];
+        let mut jobs = Vec::new();
+        for (g, (mount, config)) in groups.iter().enumerate() {
+            for &seg in &angles {
+                for &lat in &angles {
+                    jobs.push((g, *mount, *config, seg, lat));
+                }
+            }
+        }
+        // (group, |θ_seg|, |θ_lat|, r per component, e_R per component), two threads.
+        type Row = (usize, f64, f64, Vec<f64>, Vec<f64>);
+        let run = |part: &[(usize, &str, Configuration, f64, f64)]| -> Vec<Row> {
+            part.iter()
+                .map(|&(g, mount, config, seg, lat)| {
+                    if seg == 0.0 && lat == 0.0 {
+                        // The baseline itself (the test above): r = 1, e_R = 0.
+                        return (g, 0.0, 0.0, vec![1.0; 3], vec![0.0; 3]);
+                    }
+                    let sample = I2sSample {
+                        config,
+                        errors: vec![(mount.into(), I2sError::from_degrees(seg, lat))],
+                    };
+                    let m = sample_job(&ctx, &s, &sample, 3).unwrap().metrics;
+                    let r = comps.iter().map(|c| m[&format!("r_{c}")]).collect();
+                    let e = comps.iter().map(|c| m[&format!("eR_{c}")]).collect();
+                    (g, seg.abs(), lat.abs(), r, e)
+                })
+                .collect()
+        };
+        let half = jobs.len() / 2;
+        let rows: Vec<Row> = std::thread::scope(|sc| {
+            let a = sc.spawn(|| run(&jobs[..half]));
+            let b = run(&jobs[half..]);
+            let mut v = a.join().unwrap();
+            v.extend(b);
+            v
+        });
+        // Per group and component: r(|θ_seg|, e_R), r(|θ_lat|, e_R), mean r.
+        let stats = |g: usize, c: usize| -> (f64, f64, f64) {
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.0 == g).collect();
+            let e: Vec<f64> = mine.iter().map(|r| r.4[c]).collect();
+            let ts: Vec<f64> = mine.iter().map(|r| r.1).collect();
+            let tl: Vec<f64> = mine.iter().map(|r| r.2).collect();
+            let mean_r = mine.iter().map(|r| r.3[c]).sum::<f64>() / mine.len() as f64;
+            (pearson(&ts, &e), pearson(&tl, &e), mean_r)
+        };
+        for (g, (mount, config)) in groups.iter().enumerate() {
+            for (c, name) in comps.iter().enumerate() {
+                let (rs, rl, mr) = stats(g, c);
+                println!(
+                    "{mount} {config:?} {name}: r(|θ_seg|,eR) {rs:.3}  r(|θ_lat|,eR) {rl:.3}  mean r {mr:.4}"
+                );
+            }
+        }
+        let lat_dominates = |g: usize, c: usize| {
+            let (rs, rl, _) = stats(g, c);
+            assert!(
+                rl > rs,
+                "{} {:?} {}: θ_lat {rl:.3} should explain e_R more than θ_seg {rs:.3}",
+                groups[g].0,
+                groups[g].1,
+                comps[c]
+            );
+        };
+        for g in [0, 1] {
+            lat_dominates(g, 0);
+            lat_dominates(g, 1);
+        }
+        lat_dominates(4, 0);
+        lat_dominates(4, 1);
+        lat_dominates(2, 2);
+        lat_dominates(3, 2);
+        for c in 0..3 {
+            let (a, b) = (stats(0, c).2, stats(1, c).2);
+            assert!(
+                (a - b).abs() < 0.03,
+                "pelvis {}: mean r {a:.3} (anterior) vs {b:.3} (lateral)",
+                comps[c]
+            );
+        }
+    }
 }

@@ -23,6 +23,23 @@ use crate::settings::PipelineSettings;
 use crate::Result;
 use i2s_biomech::imu::{Configuration, I2sError};
 
+/// The thesis' Monte Carlo statistics (tables 4.9/4.10, N = 100, Quattracker and
+/// AnyBody's TLEM model on walk 1), printed beside ours; the total activation r from
+/// tables 4.11/4.12.
+const THESIS_TABLES: &str = "\
+thesis, tables 4.9 (±12°) and 4.10 (±6°):
+                   fx       fy       fz       mx       my       mz
+±12° r x̄        0.90     0.71     0.96     0.35     0.84     0.57
+±12° r x̃        0.94     0.78     0.96     0.35     0.85     0.63
+±12° r x̌        0.70    -0.11     0.77    -0.16     0.52    -0.36
+±12° eR x̄      0.090    0.217    0.110    0.323    0.191    0.178
+±6°  r x̄        0.97     0.91     0.99     0.60     0.94     0.78
+±6°  r x̃        0.99     0.91     0.99     0.58     0.96     0.81
+±6°  r x̌        0.82     0.76     0.97     0.29     0.70     0.37
+±6°  eR x̄      0.052    0.130    0.056    0.256    0.106    0.130
+total activation r (weighted): 0.70 at ±12°, 0.86 at ±6°
+";
+
 /// The `monte_carlo` kind.
 pub struct MonteCarlo;
 
@@ -126,9 +143,7 @@ impl Kind for MonteCarlo {
         }
         s.push_str(&i2s::report(rows, &[]));
         s.push_str(&i2s::muscle_table(rows));
-        s.push_str(
-            "thesis (tables 4.9/4.10, §4.2.5): mean r of Fz .99 at ±6°, .96 at ±12°; total activation r .86 at ±6°, .70 at ±12°\n",
-        );
+        s.push_str(THESIS_TABLES);
         s
     }
 
