@@ -99,6 +99,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod pipeline;
+pub mod project;
 
 use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 
@@ -140,6 +141,9 @@ pub struct TrackerSettings {
     pub contact_points: ContactPoints,
     /// Clamp coordinates to the model's ranges (eq. 2.3).
     pub range_limits: bool,
+    /// Soft or unconstrained joints: fit the model's own joints to the tracked segment
+    /// poses ([`project`]) instead of dropping the extra DoFs.
+    pub project: bool,
 }
 
 /// How the knees and ankles constrain the track.
@@ -184,6 +188,7 @@ impl Default for TrackerSettings {
             joints: JointModel::Soft { sd_rad: 0.02 },
             contact_points: ContactPoints::Centre,
             range_limits: true,
+            project: false,
         }
     }
 }
@@ -590,8 +595,22 @@ pub fn track(
             extra: &added,
         };
         let mut t = track_passes(&problem, settings)?;
-        for q in &mut t.q {
-            q.truncate(nq);
+        if settings.project && !t.health.diverged {
+            // The sensor-carrying segments and both feet ([`project`]).
+            let mut bodies: Vec<usize> = placements.iter().map(|p| p.body).collect();
+            for name in ["calcn_r", "calcn_l"] {
+                if let Ok(b) = model.body_id(name) {
+                    bodies.push(b);
+                }
+            }
+            bodies.sort_unstable();
+            bodies.dedup();
+            let free: Vec<bool> = locked[..nq].iter().map(|l| !l).collect();
+            t.q = project::project(model, &tm, &bodies, &free, &t.q);
+        } else {
+            for q in &mut t.q {
+                q.truncate(nq);
+            }
         }
         return Ok(t);
     }
