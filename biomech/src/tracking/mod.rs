@@ -32,12 +32,16 @@
 //! [`crate::model::motion`]: gyroscope `R_SWᵀ ω`, accelerometer `R_SWᵀ (a_p − g)`, and
 //! the magnetometer as heading only: the normalised field turned into the world by the
 //! predicted orientation must point along the field's horizontal direction (eq. 2.30).
-//! Jacobians: `∂y_ω/∂q̇ = R_SWᵀ J_ω` and `∂y_a/∂q̈ = R_SWᵀ J_p` analytically; `∂/∂q`
-//! and `∂y_a/∂q̇` by forward differences (one kinematics pass per tracked coordinate,
-//! shared by all sensors). Sensors are processed one block at a time (gyroscope and
-//! accelerometer, 6 rows; then the heading row), each touching only the columns of the
-//! coordinates on its chain, all linearised at the predicted state
-//! (`r ← r − H (x − x̄)`, so the blocks equal one joint update).
+//! Jacobians, all analytic (`Evaluator::sensor_rows`), from the spatial velocities and
+//! accelerations along the chain (`Twists`): `∂y_ω/∂q̇ = R_SWᵀ J_ω`, `∂y_a/∂q̈ = R_SWᵀ
+//! J_p`, and `∂/∂q`, `∂y_a/∂q̇` through the Lie-bracket derivatives of the joint twists,
+//! coupled joints through their polynomial's derivatives (one pass over the joints per
+//! sample, where forward differences took a kinematics pass per coordinate).
+//! Sensors are processed one block at a time (gyroscope, accelerometer and heading, 7
+//! rows), each touching only the columns of the coordinates on its chain, all linearised
+//! at the predicted state (`r ← r − H (x − x̄)`, so the blocks equal one joint update).
+//! The innovation statistics per row kind come from the Cholesky-whitened innovations,
+//! so the heading's is the one it would have as a block of its own after the other six.
 //!
 //! **Measurement noise** (`gyro_sd` 0.005 rad/s, `acc_sd` 0.3 m/s², `heading_sd` 0.1
 //! rad): the accelerometer and heading deviations are far above the MTi-1's own noise on
@@ -104,8 +108,8 @@ pub mod project;
 use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 
 use crate::imu::{gravity, magnetic_field, ImuSignals, Placement, GRAVITY};
-use crate::model::motion::BodyMotion;
-use crate::model::{JointKind, Model, Poses};
+use crate::model::motion::{poly_eval2, BodyMotion};
+use crate::model::{JointDrive, JointKind, Model, Poses};
 use crate::numeric::wrap_angle as wrap;
 use crate::{Error, Result};
 
@@ -334,6 +338,119 @@ struct Prediction {
     points: [Vec<(Vector3<f64>, Vector3<f64>)>; 2],
 }
 
+/// A twist (or its time derivative) in world coordinates, referred to the world origin:
+/// angular part `w` and the velocity `v` of the (rigidly attached) point at the origin, so
+/// that a point `p` moves with `v + w × p` ([`Twist::at`]). A hinge about the world axis
+/// `u` through `c` is `ξ = (u, c × u)`, a slide along `u` is `ξ = (0, u)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Twist {
+    w: Vector3<f64>,
+    v: Vector3<f64>,
+}
+
+impl Twist {
+    const ZERO: Twist = Twist {
+        w: Vector3::new(0.0, 0.0, 0.0),
+        v: Vector3::new(0.0, 0.0, 0.0),
+    };
+
+    /// The velocity of the point `p` under this twist.
+    fn at(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.v + self.w.cross(p)
+    }
+
+    /// The Lie bracket `[a, b] = (a_w × b_w, a_w × b_v − b_w × a_v)`: the rate at which
+    /// `b` changes when the frame carrying it moves with `a`.
+    fn bracket(&self, b: &Twist) -> Twist {
+        Twist {
+            w: self.w.cross(&b.w),
+            v: self.w.cross(&b.v) - b.w.cross(&self.v),
+        }
+    }
+}
+
+impl std::ops::Add for Twist {
+    type Output = Twist;
+    fn add(self, b: Twist) -> Twist {
+        Twist {
+            w: self.w + b.w,
+            v: self.v + b.v,
+        }
+    }
+}
+
+impl std::ops::Sub for Twist {
+    type Output = Twist;
+    fn sub(self, b: Twist) -> Twist {
+        Twist {
+            w: self.w - b.w,
+            v: self.v - b.v,
+        }
+    }
+}
+
+impl std::ops::Mul<f64> for Twist {
+    type Output = Twist;
+    fn mul(self, s: f64) -> Twist {
+        Twist {
+            w: self.w * s,
+            v: self.v * s,
+        }
+    }
+}
+
+/// The spatial motion along the chains at one state, what the analytic Jacobians are
+/// made of ([`Evaluator::twists`]). With `ξ_j` the twist of joint `j`, `θ_j` its value,
+/// the velocity of the frame after the joints `1 … j` of a chain is
+/// `V_j = Σ_{l ≤ j} ξ_l θ̇_l` and its acceleration `A_j = Σ_{l ≤ j} (ξ_l θ̈_l +
+/// [V_{l−1}, ξ_l] θ̇_l)` (a joint's twist moves with the frame before it: `ξ̇_l =
+/// [V_{l−1}, ξ_l]`). Indexed like the model's joints and bodies; entries off the needed
+/// bodies are zero.
+struct Twists {
+    /// Per joint: `ξ_j`, the velocity `V_{j−1}` of the frame before it and the
+    /// acceleration `A_j` of the frame after it.
+    xi: Vec<Twist>,
+    before: Vec<Twist>,
+    acc_after: Vec<Twist>,
+    /// Per body: `V` and `A` after its last joint.
+    body_v: Vec<Twist>,
+    body_a: Vec<Twist>,
+    /// Per joint: what drives it (`None` for a fixed joint or off the needed bodies).
+    drive: Vec<Option<Drive>>,
+}
+
+/// What drives a joint `θ = f(q_c)`: the coordinate `c`, `f′`, `f″`, `f‴` at `q_c`, and
+/// `q̇_c`, `q̈_c`; so `θ̇ = f′ q̇_c` and `θ̈ = f″ q̇_c² + f′ q̈_c`.
+#[derive(Debug, Clone, Copy)]
+struct Drive {
+    coord: usize,
+    f: [f64; 3],
+    qd: f64,
+    qdd: f64,
+}
+
+impl Drive {
+    /// The drive of a joint at `q`, `q̇`, `q̈` (a coupling is a quartic polynomial of its
+    /// coordinate); `None` for a fixed joint.
+    fn of(drive: &JointDrive, q: &[f64], qd: &[f64], qdd: &[f64]) -> Option<Drive> {
+        let (coord, f) = match drive {
+            JointDrive::Coordinate(c) => (*c, [1.0, 0.0, 0.0]),
+            JointDrive::Coupled { coord, poly } => {
+                let x = q[*coord];
+                let (_, d, dd) = poly_eval2(poly, x);
+                (*coord, [d, dd, 6.0 * poly[3] + 24.0 * poly[4] * x])
+            }
+            JointDrive::Fixed(_) => return None,
+        };
+        Some(Drive {
+            coord,
+            f,
+            qd: qd[coord],
+            qdd: qdd[coord],
+        })
+    }
+}
+
 /// The measurement model on one model, sensor set and tracked coordinates.
 struct Evaluator<'a> {
     model: &'a Model,
@@ -345,6 +462,8 @@ struct Evaluator<'a> {
     chain: Vec<Vec<usize>>,
     /// Per foot: the same for the calcn.
     foot_chain: [Vec<usize>; 2],
+    /// Per model coordinate: its position in `idx` (`None` when locked).
+    state_of: Vec<Option<usize>>,
 }
 
 impl<'a> Evaluator<'a> {
@@ -383,9 +502,9 @@ impl<'a> Evaluator<'a> {
                 .chain_of(b)
                 .iter()
                 .filter_map(|&j| match &model.joints[j].drive {
-                    crate::model::JointDrive::Coordinate(c) => Some(*c),
-                    crate::model::JointDrive::Coupled { coord, .. } => Some(*coord),
-                    crate::model::JointDrive::Fixed(_) => None,
+                    JointDrive::Coordinate(c) => Some(*c),
+                    JointDrive::Coupled { coord, .. } => Some(*coord),
+                    JointDrive::Fixed(_) => None,
                 })
                 .collect();
             idx.iter()
@@ -396,6 +515,10 @@ impl<'a> Evaluator<'a> {
         };
         let chain = placements.iter().map(|p| chain_of(p.body)).collect();
         let foot_chain = [chain_of(calcn[0]), chain_of(calcn[1])];
+        let mut state_of = vec![None; model.nq()];
+        for (i, &c) in idx.iter().enumerate() {
+            state_of[c] = Some(i);
+        }
         Ok(Evaluator {
             model,
             placements,
@@ -404,6 +527,7 @@ impl<'a> Evaluator<'a> {
             needed,
             chain,
             foot_chain,
+            state_of,
         })
     }
 
@@ -444,6 +568,154 @@ impl<'a> Evaluator<'a> {
                 let _ = k;
                 out.points[f].push((p, motion[b].point_velocity(&p)));
             }
+        }
+        out
+    }
+
+    /// The joint twists and the spatial velocities and accelerations along the needed
+    /// chains ([`Twists`]) at the poses of `q` with `q̇`, `q̈`.
+    fn twists(&self, poses: &Poses, q: &[f64], qd: &[f64], qdd: &[f64]) -> Twists {
+        let model = self.model;
+        let (nj, nb) = (model.joints.len(), model.bodies.len());
+        let mut t = Twists {
+            xi: vec![Twist::ZERO; nj],
+            before: vec![Twist::ZERO; nj],
+            acc_after: vec![Twist::ZERO; nj],
+            body_v: vec![Twist::ZERO; nb],
+            body_a: vec![Twist::ZERO; nb],
+            drive: vec![None; nj],
+        };
+        for (bi, b) in model.bodies.iter().enumerate() {
+            if !self.needed[bi] {
+                continue;
+            }
+            let (mut v, mut a) = match b.parent {
+                Some(p) => (t.body_v[p], t.body_a[p]),
+                None => (Twist::ZERO, Twist::ZERO),
+            };
+            for &j in &b.joints {
+                let u = poses.joint_axis[j];
+                let xi = match model.joints[j].kind {
+                    JointKind::Hinge => Twist {
+                        w: u,
+                        v: poses.joint_anchor[j].cross(&u),
+                    },
+                    JointKind::Slide => Twist {
+                        w: Vector3::zeros(),
+                        v: u,
+                    },
+                };
+                let drive = Drive::of(&model.joints[j].drive, q, qd, qdd);
+                let (vd, vdd) = drive.map_or((0.0, 0.0), |d| {
+                    (d.f[0] * d.qd, d.f[1] * d.qd * d.qd + d.f[0] * d.qdd)
+                });
+                t.drive[j] = drive;
+                t.xi[j] = xi;
+                t.before[j] = v;
+                a = a + xi * vdd + v.bracket(&xi) * vd;
+                v = v + xi * vd;
+                t.acc_after[j] = a;
+            }
+            t.body_v[bi] = v;
+            t.body_a[bi] = a;
+        }
+        t
+    }
+
+    /// The rows of sensor `s` (gyroscope 0–2, accelerometer 3–5, heading 6) over the
+    /// columns of its chain: `q` of the chain's coordinates, then their `q̇`, then their
+    /// `q̈` (the order of the chain's state columns), with `mag` the measured unit field.
+    ///
+    /// For a joint `k` on the chain (frames before and after it `k−1`, `k`; the body's
+    /// `V`, `A`), rotating it carries every later twist along (`∂ξ_j/∂θ_k = [ξ_k, ξ_j]`,
+    /// `j > k`), which sums to (Jacobi identity for the acceleration)
+    /// - `∂V/∂θ_k = [ξ_k, V − V_k]`,
+    /// - `∂A/∂θ_k = [ξ_k, A − A_k] − [[ξ_k, V_{k−1}], V − V_k]`,
+    /// - `∂A/∂θ̇_k = [ξ_k, V − V_k − V_{k−1}]`, `∂V/∂θ̇_k = ∂A/∂θ̈_k = ξ_k`,
+    ///
+    /// and moves the sensor's point `p` by `ξ_k(p)` and turns its frame by `ξ_k,w`
+    /// (`∂R_SW/∂θ_k = [ξ_k,w]× R_SW`). A joint `θ = f(q_c)` adds to `q_c`'s columns with
+    /// `θ̇ = f′ q̇`, `θ̈ = f″ q̇² + f′ q̈`: `∂/∂q = f′ ∂/∂θ + f″ q̇ ∂/∂θ̇ + (f‴ q̇² +
+    /// f″ q̈) ∂/∂θ̈`, `∂/∂q̇ = f′ ∂/∂θ̇ + 2 f″ q̇ ∂/∂θ̈`, `∂/∂q̈ = f′ ∂/∂θ̈`. A change
+    /// `(δV, δA, δp)` of the body's motion and the point changes the point's velocity and
+    /// acceleration (`v_p = V(p)`, `a_p = A(p) + ω × v_p`) by
+    /// `δv_p = δV(p) + ω × δp`, `δa_p = δA(p) + α × δp + δω × v_p + ω × δv_p`, and a turn
+    /// `δφ` of the frame changes `R_SWᵀ x` by `R_SWᵀ (x × δφ)` and the world field `b` by
+    /// `δφ × b`; so `δy_ω = R_SWᵀ (ω × δφ + δω)`, `δy_a = R_SWᵀ ((a_p − g) × δφ + δa_p)`,
+    /// `δheading = (b_x δb_y − b_y δb_x) / (b_x² + b_y²)`.
+    fn sensor_rows(
+        &self,
+        s: usize,
+        poses: &Poses,
+        tw: &Twists,
+        mag: &Vector3<f64>,
+    ) -> DMatrix<f64> {
+        let pl = &self.placements[s];
+        let chain = &self.chain[s];
+        let nc = chain.len();
+        let h = &poses.body[pl.body];
+        let rsw = h.rotation * pl.rot;
+        let rt = rsw.inverse().to_rotation_matrix();
+        let p = h.translation.vector + h.rotation * pl.pos;
+        let (vb, ab) = (tw.body_v[pl.body], tw.body_a[pl.body]);
+        let (omega, alpha) = (vb.w, ab.w);
+        let vp = vb.at(&p);
+        let specific = ab.at(&p) + omega.cross(&vp) - gravity();
+        let field = rsw * mag;
+        let field_h2 = field.x * field.x + field.y * field.y;
+        // δa_p of a change (δV, δA, δp) (doc above).
+        let acc_change = |dv: &Twist, da: &Twist, dp: &Vector3<f64>| {
+            let dvp = dv.at(&p) + omega.cross(dp);
+            da.at(&p) + alpha.cross(dp) + dv.w.cross(&vp) + omega.cross(&dvp)
+        };
+        let mut out = DMatrix::zeros(7, 3 * nc);
+        for &k in self.model.chain_of(pl.body) {
+            let Some(Drive {
+                coord,
+                f: [f1, f2, f3],
+                qd: qdc,
+                qdd: qddc,
+            }) = tw.drive[k]
+            else {
+                continue;
+            };
+            let Some(col) = self.state_of[coord].and_then(|i| chain.binary_search(&i).ok()) else {
+                continue;
+            };
+            let (xi, v_before) = (tw.xi[k], tw.before[k]);
+            let rest = vb - (v_before + xi * (f1 * qdc));
+            let dv_theta = xi.bracket(&rest);
+            let da_theta =
+                xi.bracket(&(ab - tw.acc_after[k])) - xi.bracket(&v_before).bracket(&rest);
+            let da_rate = xi.bracket(&(rest - v_before));
+            let xi_p = xi.at(&p);
+            // ∂/∂q_c.
+            let dv = dv_theta * f1 + xi * (f2 * qdc);
+            let da = da_theta * f1 + da_rate * (f2 * qdc) + xi * (f3 * qdc * qdc + f2 * qddc);
+            let dp = xi_p * f1;
+            let turn = xi.w * f1;
+            let gyro = rt * (omega.cross(&turn) + dv.w);
+            let acc = rt * (specific.cross(&turn) + acc_change(&dv, &da, &dp));
+            let db = turn.cross(&field);
+            let heading = (field.x * db.y - field.y * db.x) / field_h2;
+            // ∂/∂q̇_c and ∂/∂q̈_c.
+            let dv_rate = xi * f1;
+            let gyro_rate = rt * dv_rate.w;
+            let acc_rate = rt
+                * acc_change(
+                    &dv_rate,
+                    &(da_rate * f1 + xi * (2.0 * f2 * qdc)),
+                    &Vector3::zeros(),
+                );
+            let acc_acc = rt * (xi_p * f1);
+            for r in 0..3 {
+                out[(r, col)] += gyro[r];
+                out[(r, nc + col)] += gyro_rate[r];
+                out[(3 + r, col)] += acc[r];
+                out[(3 + r, nc + col)] += acc_rate[r];
+                out[(3 + r, 2 * nc + col)] += acc_acc[r];
+            }
+            out[(6, col)] += heading;
         }
         out
     }
@@ -505,39 +777,49 @@ impl Filter {
         }
     }
 
-    /// A block update with rows `h` (m × 3n, nonzero only in `cols`), residual `r`
-    /// and noise variances `var`. Returns the normalised innovation squared, or `None`
-    /// when the innovation covariance is not positive definite.
+    /// A block update with rows `h` over the state columns `cols` (m × `cols.len()`; the
+    /// rows are zero elsewhere), residual `r` and noise variances `var`. Returns the
+    /// whitened innovations `e = L⁻¹ r` (`S = L Lᵀ`), or `None` when the innovation
+    /// covariance is not positive definite. `e_i²` is the normalised innovation squared
+    /// of row `i` given the rows before it: a sum over a group of rows is that group's
+    /// NIS as if it had been updated alone after the rows before it.
     fn update(
         &mut self,
         h: &DMatrix<f64>,
         cols: &[usize],
-        r: &DVector<f64>,
+        r: &[f64],
         var: &[f64],
         x_bar: &DVector<f64>,
-    ) -> Option<f64> {
+    ) -> Option<DVector<f64>> {
         let m = h.nrows();
         let nn = self.x.len();
-        let hc = h.select_columns(cols);
         // The rows were linearised at `x_bar`; earlier blocks of this sample moved the
         // state: r ← r − H (x − x̄), so the blocks together equal one joint update.
-        let mut r = r.clone();
+        let mut r = DVector::from_column_slice(r);
         for (ci, &c) in cols.iter().enumerate() {
             let d = self.x[c] - x_bar[c];
             if d != 0.0 {
                 for i in 0..m {
-                    r[i] -= hc[(i, ci)] * d;
+                    r[i] -= h[(i, ci)] * d;
                 }
             }
         }
         let r = &r;
-        // P Hᵀ over the used columns: (3n × c)(c × m).
-        let pc = self.p.select_columns(cols);
-        let pht = &pc * hc.transpose();
+        // P Hᵀ (3n × m) from the used columns of P.
+        let mut pht = DMatrix::zeros(nn, m);
+        for (ci, &c) in cols.iter().enumerate() {
+            let pc = self.p.column(c);
+            for i in 0..m {
+                let hv = h[(i, ci)];
+                if hv != 0.0 {
+                    pht.column_mut(i).axpy(hv, &pc, 1.0);
+                }
+            }
+        }
         let mut s = DMatrix::zeros(m, m);
         for (ci, &c) in cols.iter().enumerate() {
             for i in 0..m {
-                let hv = hc[(i, ci)];
+                let hv = h[(i, ci)];
                 if hv != 0.0 {
                     for j in 0..m {
                         s[(i, j)] += hv * pht[(c, j)];
@@ -548,16 +830,24 @@ impl Filter {
         for i in 0..m {
             s[(i, i)] += var[i];
         }
-        let chol = s.cholesky()?;
-        let sinv_r = chol.solve(r);
-        let nis = r.dot(&sinv_r);
-        // K = P Hᵀ S⁻¹ ; x += K r ; P −= K (P Hᵀ)ᵀ.
-        let kt = chol.solve(&pht.transpose()); // m × 3n = S⁻¹ H P
-        self.x += &pht * &sinv_r;
-        // P −= P Hᵀ S⁻¹ H P (symmetric).
-        self.p.gemm(-1.0, &pht, &kt, 1.0);
-        debug_assert_eq!(self.p.nrows(), nn);
-        Some(nis)
+        // With S = L Lᵀ and W = P Hᵀ L⁻ᵀ, e = L⁻¹ r: x += K r = W e, P −= K H P = W Wᵀ,
+        // NIS = rᵀ S⁻¹ r = ‖e‖². W by forward substitution over its columns.
+        let l = s.cholesky()?.unpack();
+        let mut e = r.clone();
+        if !l.solve_lower_triangular_mut(&mut e) {
+            return None;
+        }
+        let mut w = pht;
+        for j in 0..m {
+            for i in 0..j {
+                let (wi, mut wj) = w.columns_range_pair_mut(i, j);
+                wj.axpy(-l[(j, i)], &wi, 1.0);
+            }
+            w.column_mut(j).unscale_mut(l[(j, j)]);
+        }
+        self.x.gemv(1.0, &w, &e, 1.0);
+        self.p.gemm(-1.0, &w, &w.transpose(), 1.0);
+        Some(e)
     }
 }
 
@@ -662,7 +952,7 @@ fn track_passes(problem: &Problem, settings: &TrackerSettings) -> Result<Track> 
 /// hinges. Their coordinates follow the model's (whose indices do not change); returned
 /// with the model.
 pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
-    use crate::model::{Coordinate, Joint, JointDrive};
+    use crate::model::{Coordinate, Joint};
     let id = |m: &Model, n: &str| m.body_id(n).map_err(|e| Error::Input(e.to_string()));
     let mut m = model.clone();
     let mut added = Vec::new();
@@ -893,10 +1183,7 @@ fn track_on(
                 .filter_map(|c| idx.iter().position(|k| k == c))
                 .collect();
             cols.sort_unstable();
-            let mut h = DMatrix::zeros(cols.len(), 3 * n);
-            for (a, &i) in cols.iter().enumerate() {
-                h[(a, i)] = 1.0;
-            }
+            let h = DMatrix::identity(cols.len(), cols.len());
             let var = vec![sd_rad.powi(2); cols.len()];
             Some((h, cols, var))
         }
@@ -917,7 +1204,6 @@ fn track_on(
     let mut full = fixed.to_vec();
     let mut full_d = vec![0.0; nq];
     let mut full_dd = vec![0.0; nq];
-    let eps = 1e-6;
     let trace_max = 1e8;
 
     for k in 0..ns {
@@ -940,74 +1226,26 @@ fn track_on(
         let x_bar = f.x.clone();
         let (poses, motion) = ev.kinematics(&full, &full_d, &full_dd);
         let base = ev.predict(&poses, &motion, &mag);
-        // Numeric ∂/∂q (all outputs) and ∂/∂q̇ (accelerations, contact velocities).
-        let mut dq: Vec<Prediction> = Vec::with_capacity(n);
-        let mut dqd: Vec<Prediction> = Vec::with_capacity(n);
-        for i in 0..n {
-            let c = idx[i];
-            let save = full[c];
-            full[c] = save + eps;
-            let (pp, mm) = ev.kinematics(&full, &full_d, &full_dd);
-            dq.push(ev.predict(&pp, &mm, &mag));
-            full[c] = save;
-            let saved = full_d[c];
-            full_d[c] = saved + eps;
-            let mm = model.motion(&poses, &full, &full_d, &full_dd, Some(&ev.needed));
-            dqd.push(ev.predict(&poses, &mm, &mag));
-            full_d[c] = saved;
-        }
+        let twists = ev.twists(&poses, &full, &full_d, &full_dd);
         // Sensor by sensor.
         for s in 0..placements.len() {
-            let pl = &placements[s];
-            let chain = &ev.chain[s];
-            let inv = (poses.body[pl.body].rotation * pl.rot)
-                .inverse()
-                .to_rotation_matrix();
-            let jw = model.angular_jacobian(&poses, pl.body);
-            let jp = model.point_jacobian(&poses, pl.body, &pl.pos);
-            let mut h = DMatrix::zeros(7, 3 * n);
             let cols = &sensor_cols[s];
-            for &i in chain {
-                let c = idx[i];
-                let wc = inv.matrix() * Vector3::new(jw[(0, c)], jw[(1, c)], jw[(2, c)]);
-                let pc = inv.matrix() * Vector3::new(jp[(0, c)], jp[(1, c)], jp[(2, c)]);
-                let dg = (dq[i].gyro[s] - base.gyro[s]) / eps;
-                let da = (dq[i].acc[s] - base.acc[s]) / eps;
-                let dad = (dqd[i].acc[s] - base.acc[s]) / eps;
-                let dh = wrap(dq[i].heading[s] - base.heading[s]) / eps;
-                for r in 0..3 {
-                    h[(r, i)] = dg[r];
-                    h[(r, n + i)] = wc[r];
-                    h[(3 + r, i)] = da[r];
-                    h[(3 + r, n + i)] = dad[r];
-                    h[(3 + r, 2 * n + i)] = pc[r];
-                }
-                h[(6, i)] = dh;
-            }
+            let h = ev.sensor_rows(s, &poses, &twists, &mag[s]);
             let yw = Vector3::from(signals.gyro[s][k]);
             let ya = Vector3::from(signals.acc[s][k]);
-            let mut r = DVector::zeros(7);
+            let mut r = [0.0; 7];
             for i in 0..3 {
                 r[i] = yw[i] - base.gyro[s][i];
                 r[3 + i] = ya[i] - base.acc[s][i];
             }
             r[6] = wrap(want_heading - base.heading[s]);
-            // The gyroscope and accelerometer rows as one block, then the heading row
-            // alone, each with its own innovation statistics.
-            let h6 = h.rows(0, 6).into_owned();
-            let r6 = r.rows(0, 6).into_owned();
-            match f.update(&h6, cols, &r6, &var[..6], &x_bar) {
-                Some(nis) => {
-                    nis_sum[0] += nis;
+            // One block; the innovation statistics of the gyroscope and accelerometer
+            // rows and of the heading row (given those) from the whitened innovations.
+            match f.update(&h, cols, &r, &var, &x_bar) {
+                Some(e) => {
+                    nis_sum[0] += e.rows(0, 6).norm_squared();
                     nis_rows[0] += 6;
-                }
-                None => health.diverged_samples.push(k),
-            }
-            let h1 = h.rows(6, 1).into_owned();
-            let r1 = r.rows(6, 1).into_owned();
-            match f.update(&h1, cols, &r1, &var[6..], &x_bar) {
-                Some(nis) => {
-                    nis_sum[2] += nis;
+                    nis_sum[2] += e[6] * e[6];
                     nis_rows[2] += 1;
                 }
                 None => health.diverged_samples.push(k),
@@ -1023,37 +1261,39 @@ fn track_on(
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
             let rows = 4 * ev.points[foot].len();
-            let mut h = DMatrix::zeros(rows, 3 * n);
-            let mut r = DVector::zeros(rows);
+            // Columns: the chain's q, then its q̇ (the order of `foot_cols`).
+            let nc = chain.len();
+            let mut h = DMatrix::zeros(rows, 2 * nc);
+            let mut r = Vec::with_capacity(rows);
             let mut var = Vec::with_capacity(rows);
             let cols = &foot_cols[foot];
             for (row, lp) in ev.points[foot].iter().enumerate() {
                 let jp = model.point_jacobian(&poses, b, lp);
                 let (p, v) = base.points[foot][row];
-                for &i in chain {
+                for (a, &i) in chain.iter().enumerate() {
                     let c = idx[i];
-                    for a in 0..3 {
-                        h[(4 * row + a, n + i)] = jp[(a, c)];
+                    for d in 0..3 {
+                        h[(4 * row + d, nc + a)] = jp[(d, c)];
                     }
-                    h[(4 * row + 3, i)] = jp[(2, c)];
+                    h[(4 * row + 3, a)] = jp[(2, c)];
                 }
-                for a in 0..3 {
-                    r[4 * row + a] = -v[a];
+                for d in 0..3 {
+                    r.push(-v[d]);
                     var.push(settings.contact_velocity_sd.powi(2));
                 }
-                r[4 * row + 3] = settings.ground_height_m - p.z;
+                r.push(settings.ground_height_m - p.z);
                 var.push(settings.contact_height_sd.powi(2));
             }
             match f.update(&h, cols, &r, &var, &x_bar) {
-                Some(nis) => {
-                    nis_sum[3] += nis;
+                Some(e) => {
+                    nis_sum[3] += e.norm_squared();
                     nis_rows[3] += rows;
                 }
                 None => health.diverged_samples.push(k),
             }
         }
         if let Some((h, cols, var)) = &soft {
-            let r = DVector::from_iterator(cols.len(), cols.iter().map(|&i| -x_bar[i]));
+            let r: Vec<f64> = cols.iter().map(|&i| -x_bar[i]).collect();
             if f.update(h, cols, &r, var, &x_bar).is_none() {
                 health.diverged_samples.push(k);
             }
@@ -1108,7 +1348,7 @@ fn track_on(
     }
     let mut states: Vec<DVector<f64>> = store_filt.iter().map(|(x, _)| x.clone()).collect();
     if smoother && !health.diverged && states.len() == ns {
-        rts(&mut states, &store_pred, &store_filt, n, dt)?;
+        rts(&mut states, store_pred, &store_filt, n, dt)?;
         if settings.range_limits {
             for x in &mut states {
                 for (i, &c) in idx.iter().enumerate() {
@@ -1163,38 +1403,34 @@ fn track_on(
 }
 
 /// Rauch–Tung–Striebel backward pass over the states (covariances not smoothed: only the
-/// mean is needed downstream).
+/// mean is needed downstream): `x_s[k] = x_f[k] + C (x_s[k+1] − x_p[k+1])` with the gain
+/// `C = P_f Fᵀ P_p⁻¹` applied to the one vector, `P_f (Fᵀ (P_p⁻¹ d))`, never formed.
+/// `pred` (the predictions, one per state) is used up.
 fn rts(
     states: &mut [DVector<f64>],
-    pred: &[(DVector<f64>, DMatrix<f64>)],
+    mut pred: Vec<(DVector<f64>, DMatrix<f64>)>,
     filt: &[(DVector<f64>, DMatrix<f64>)],
     n: usize,
     t: f64,
 ) -> Result<()> {
     let ns = states.len();
     for k in (0..ns - 1).rev() {
-        let (xp, pp) = &pred[k + 1];
+        // The last prediction left is the one of sample k + 1.
+        let Some((xp, pp)) = pred.pop() else { break };
         let pf = &filt[k].1;
-        // F P_f: rows as in the prediction.
-        let mut fp = pf.clone();
-        let nn = 3 * n;
-        for i in 0..n {
-            for c in 0..nn {
-                fp[(i, c)] = pf[(i, c)] + t * pf[(n + i, c)] + 0.5 * t * t * pf[(2 * n + i, c)];
-                fp[(n + i, c)] = pf[(n + i, c)] + t * pf[(2 * n + i, c)];
-            }
-        }
-        // C = P_f Fᵀ P_p⁻¹ → Cᵀ = P_p⁻¹ (F P_f).
-        let chol = pp.clone().cholesky().ok_or_else(|| {
+        let chol = pp.cholesky().ok_or_else(|| {
             Error::Input(format!(
                 "smoother: predicted covariance at sample {} is not positive definite",
                 k + 1
             ))
         })?;
-        let ct = chol.solve(&fp);
-        let d = &states[k + 1] - xp;
-        let corr = ct.transpose() * d;
-        states[k] += corr;
+        let mut z = chol.solve(&(&states[k + 1] - &xp));
+        // Fᵀ z, block by block (the transpose of the prediction's row operations).
+        for i in 0..n {
+            z[2 * n + i] += t * z[n + i] + 0.5 * t * t * z[i];
+            z[n + i] += t * z[i];
+        }
+        states[k].gemv(1.0, pf, &z, 1.0);
     }
     Ok(())
 }

@@ -221,3 +221,101 @@ fn measurement_model_is_exact_at_the_truth() {
         }
     }
 }
+
+/// The analytic sensor rows ([`Evaluator::sensor_rows`]) against forward differences
+/// (ε = 1e-6) of the measurement model, the rows the tracker used to compute: every
+/// sensor of the full-body set on the soft-joint model, at four states of the bundled
+/// walk with the extra DoFs moving too (so the coupled knee, the slides, the lumbar and
+/// the added hinges are all off zero and moving). Every block (gyroscope, accelerometer
+/// or heading rows over the q, q̇ or q̈ columns) within 1e-4 of the differences, relative
+/// to the block's largest entry (at least 1); the truncation error of the differences
+/// alone is about 1e-6 here.
+#[test]
+fn analytic_sensor_rows_match_forward_differences() {
+    let data = bundled();
+    let (model, extra) = with_extra_dofs(&data.reference.model).unwrap();
+    let rate = data.trial.marker_rate_hz;
+    let ms = imu::mounts(&model, Configuration::Lateral, true).unwrap();
+    let pl: Vec<Placement> = ms
+        .iter()
+        .map(|m| m.placement(I2sError::default()))
+        .collect();
+    let traj: Vec<Vec<f64>> = data
+        .reference
+        .ik
+        .q_filtered
+        .iter()
+        .enumerate()
+        .map(|(k, q)| {
+            let mut q = q.clone();
+            q.resize(model.nq(), 0.0);
+            for (a, &c) in extra.iter().enumerate() {
+                q[c] = 0.1 * (6.0 * k as f64 / rate + a as f64).sin();
+            }
+            q
+        })
+        .collect();
+    let spline = crate::numeric::spline::TrajectorySpline::new(&traj, rate);
+    let idx: Vec<usize> = (0..model.nq()).collect();
+    let ev = Evaluator::new(&model, &pl, idx, ContactPoints::Centre).unwrap();
+    let field = magnetic_field();
+    let eps = 1e-6;
+    let mut worst = 0.0f64;
+    for k in [20, 100, 180, 250] {
+        let st = spline.state(k);
+        let (q, qd, qdd) = (st.q.clone(), st.qd.clone(), st.qdd.clone());
+        let poses = model.forward(&q);
+        // The field as each sensor reads it, turned 0.3 rad off north.
+        let off = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3);
+        let mag: Vec<Vector3<f64>> = pl
+            .iter()
+            .map(|p| (poses.body[p.body].rotation * p.rot).inverse() * (off * field))
+            .collect();
+        let predict = |q: &[f64], qd: &[f64], qdd: &[f64]| {
+            let (poses, motion) = ev.kinematics(q, qd, qdd);
+            ev.predict(&poses, &motion, &mag)
+        };
+        let base = predict(&q, &qd, &qdd);
+        let tw = ev.twists(&poses, &q, &qd, &qdd);
+        for s in 0..pl.len() {
+            let h = ev.sensor_rows(s, &poses, &tw, &mag[s]);
+            let chain = &ev.chain[s];
+            let nc = chain.len();
+            let mut num = DMatrix::zeros(7, 3 * nc);
+            for (a, &i) in chain.iter().enumerate() {
+                for block in 0..3 {
+                    let (mut q, mut qd, mut qdd) = (q.clone(), qd.clone(), qdd.clone());
+                    [&mut q, &mut qd, &mut qdd][block][i] += eps;
+                    let p = predict(&q, &qd, &qdd);
+                    let col = block * nc + a;
+                    for r in 0..3 {
+                        num[(r, col)] = (p.gyro[s][r] - base.gyro[s][r]) / eps;
+                        num[(3 + r, col)] = (p.acc[s][r] - base.acc[s][r]) / eps;
+                    }
+                    num[(6, col)] = wrap(p.heading[s] - base.heading[s]) / eps;
+                }
+            }
+            for (rows, name) in [
+                (0..3, "gyroscope"),
+                (3..6, "accelerometer"),
+                (6..7, "heading"),
+            ] {
+                for block in 0..3 {
+                    let cols = block * nc..(block + 1) * nc;
+                    let a = h.view((rows.start, cols.start), (rows.len(), nc));
+                    let b = num.view((rows.start, cols.start), (rows.len(), nc));
+                    let scale = b.amax().max(1.0);
+                    let err = (a - b).amax() / scale;
+                    worst = worst.max(err);
+                    assert!(
+                        err < 1e-4,
+                        "sample {k}, sensor {}, {name} over the {} columns: relative error {err:.2e}\nanalytic {a:.5}\nnumeric {b:.5}",
+                        pl[s].name,
+                        ["q", "q̇", "q̈"][block]
+                    );
+                }
+            }
+        }
+    }
+    println!("largest relative difference {worst:.2e}");
+}
