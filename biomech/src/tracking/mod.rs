@@ -11,16 +11,19 @@
 //! states because nothing can come apart, the state is 3·18 to 3·27 numbers instead of
 //! 16 per IMU plus constraint rows, and the output already is what the dynamics need.
 //!
-//! **Soft joints** (`joints`, default `soft` with 0.02 rad): the thesis' hinge
+//! **Soft joints** (`joints`, default `soft` with 0.1 rad): the thesis' hinge
 //! constraints (eq. 2.2) were virtual measurements with noise, so a misplaced sensor
 //! bent its own joint a little instead of the whole chain. Here every knee gets two
 //! extra hinges (ab/adduction and axial rotation, tibia x and y) and every ankle complex
 //! one (the common normal of the ankle and subtalar axes), each measured as 0 with that
-//! standard deviation, and dropped from the output. Measured on the bundled walk with a
-//! 10° θ_lat on an anterior shank sensor (a frontal tilt the knee hinge cannot take):
-//! rigid joints put 11° into knee flexion and spread the rest up to the contralateral
-//! hip; soft joints keep knee flexion within 0.2° (tests in `tests.rs`). `unconstrained`
-//! leaves the extra DoFs free (thesis §4.2.4).
+//! standard deviation. The output is the model's own joints fitted to the tracked
+//! segments (`project`, default on; [`project`]), as the thesis' AMS fitted its model to
+//! the Quattracker's segments; dropping the extra DoFs instead (`project = false`) hands
+//! a sensor's whole inconsistency to the proximal chain. Measured on the bundled walk
+//! with a 10° θ_lat on an anterior shank sensor (a frontal tilt the knee hinge cannot
+//! take): rigid joints put 11° into knee flexion and spread the rest up to the
+//! contralateral hip; soft joints keep knee flexion within 3° (tests in `tests.rs`).
+//! `unconstrained` leaves the extra DoFs free (thesis §4.2.4).
 //!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
 //! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
@@ -43,38 +46,48 @@
 //! The innovation statistics per row kind come from the Cholesky-whitened innovations,
 //! so the heading's is the one it would have as a block of its own after the other six.
 //!
-//! **Measurement noise** (`gyro_sd` 0.005 rad/s, `acc_sd` 0.3 m/s², `heading_sd` 0.1
-//! rad): the accelerometer and heading deviations are far above the MTi-1's own noise on
-//! purpose. The tracker assumes the nominal placement, and an I2S error of a few degrees
-//! turns gravity by g·sin θ ≈ 1 m/s² and the heading by θ ≈ 0.1 rad on that sensor. A
-//! filter that states 0.05 m/s² and 0.02 rad (the first defaults) is overconfident by
-//! 20× there: it bends the root to reconcile the sensors. Measured on the bundled walk,
-//! Monte Carlo ±6° (30 samples, `coordinator run`): with those the pelvis' rotation,
-//! list and tilt were off by 9.4°, 4.9° and 3.7° RMS (up to 37° in one sample) for 6° of
-//! sensor error, 3 tracks diverged and the mean r of Fz was .82; with these, 3.9°, 3.0°
-//! and 0.9°, none diverged, r Fz .98 (thesis table 4.10: .99). Error-free they also
-//! follow the marker-based reference's GRF better (bundled r Fz .993 against .992, My
-//! .983 against .973); the price is the left hip rotation on two of the thesis' walks,
-//! 1.3–1.7° instead of 0.5–0.7° (a constant offset: the heading rows pinned it). A
-//! one-step Huber down-weighting of outlying rows was measured too: it helps the tight
-//! filter (r Fz .82 → .92) but does nothing at these deviations, so it is not kept.
+//! **Measurement noise** (`gyro_sd` 0.2 rad/s, `acc_sd` 0.3 m/s², `heading_sd` 0.1
+//! rad) is far above the MTi-1's own on purpose. The tracker assumes the nominal
+//! placement, and an I2S error of a few degrees turns gravity by g·sin θ ≈ 1 m/s², the
+//! heading by θ ≈ 0.1 rad and an angular rate of 1–3 rad/s by 0.1–0.3 rad/s on that
+//! sensor. A filter that states 0.005 rad/s, 0.05 m/s² and 0.02 rad (the first defaults)
+//! is overconfident by 20–50× there: it bends the root to reconcile the sensors, and it
+//! lets the stance foot slide sideways at v·sin θ rather than doubt a misplaced thigh
+//! sensor's rates. Measured on the bundled walk (`coordinator run`):
+//!
+//! | tracker | MC ±6° (30): pelvis rot / list / tilt RMS | r Fz | diverged | systematic findings |
+//! |---|---|---|---|---|
+//! | first defaults | 9.4° / 4.9° / 3.7° (up to 37°) | .82 | 3 | – |
+//! | acc 0.3, heading 0.1, 2 passes | 3.9° / 3.0° / 0.9° | .98 | 0 | 10 of 26 |
+//! | … gyro 0.2, contact 0.02 m/s and 2 cm | 3.1° / 2.8° / 0.7° | .985 | 0 | 12 of 26 |
+//! | … soft joints 0.1 rad, projected (the defaults) | | | | 21 of 26 |
+//!
+//! ("systematic findings": of the 26 cells of thesis tables 4.7/4.8 the I2S issue names,
+//! those where the dominant angle, θ_seg or θ_lat, is the thesis'; a 201-job grid with 6°
+//! steps.) Error-free, every hip, knee, ankle and subtalar DoF stays under 1° on the
+//! bundled walk and the thesis' three (worst 0.94°), and the GRF follows the
+//! marker-based prediction better than with the first defaults (bundled r Fz .993
+//! against .992, My .982 against .973). A one-step Huber down-weighting of outlying rows
+//! was measured too: it helps the overconfident filter (r Fz .82 → .92) but does nothing
+//! at these deviations, so it is not kept.
 //!
 //! **Foot contact** (thesis §4.1.2): while the foot's own sensor says it rests
 //! (`‖y_ω‖ < contact_gyro_max` = 1 rad/s and `|‖y_a‖ − g| < contact_acc_max` = 2 m/s² for
-//! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.2 m/s) and
-//! ground-height (sd 5 cm, `z = ground_height_m`) virtual measurements. Which point:
+//! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.02 m/s) and
+//! ground-height (sd 2 cm, `z = ground_height_m`) virtual measurements. Which point:
 //! `contact_points` = `centre` (default: the centroid of heel, 1st and 5th metatarsal
 //! heads) or `heel_and_metatarsals` (the thesis' three points). The three
 //! points fought the reference: in the bundled walk's marker-based kinematics the
 //! detected stance feet are 1–2 cm off flat and move at 2–14 cm/s, and holding all three
 //! still and on the floor cost up to 2.9° of hip rotation on the thesis' walk 3; the
-//! centroid keeps every DoF under 1° there. The loose standard deviations are the
-//! thesis' "liberal thresholds" and measured: the dynamics' contact model reacts to
-//! centimetres per second and millimetres at the feet, and the marker-based feet slide
-//! and stand at varying heights, so a track that holds them still and on the floor
-//! disagrees with the reference's prediction (bundled walk, tracked against marker-based,
-//! r of Fy / Mx: .77 / .39 with 0.02 m/s and 5 mm, .93 / .79 with 0.2 m/s and 5 cm;
-//! joint angles unchanged).
+//! centroid keeps every DoF under 1° there. The point is held firmly: with the first,
+//! tight gyroscope noise a loose hold (0.2 m/s, 5 cm) had measured better against the
+//! marker-based prediction (whose feet slide 2–14 cm/s in stance), but against a
+//! misplaced thigh sensor it let the stance foot slide sideways by 0.1–0.2 m/s, which
+//! the dynamics' contact model (full strength below 0.1 m/s) turns into a lost push-off
+//! (`i2s_probe` example, 12° θ_seg on the right thigh). With the gyroscope noise above,
+//! the firm hold measures as well against the marker-based prediction (bundled r Fy
+//! .931, Mx .867) and the foot stays put.
 //!
 //! **Range limits** (eq. 2.3): after every update the coordinates are clamped to the
 //! model's ranges.
@@ -180,19 +193,19 @@ impl Default for TrackerSettings {
             passes: 2,
             jerk_rotation: 100.0,
             jerk_translation: 20.0,
-            gyro_sd: 0.005,
+            gyro_sd: 0.2,
             acc_sd: 0.3,
             heading_sd: 0.1,
             contact_gyro_max: 1.0,
             contact_acc_max: 2.0,
             contact_min_samples: 4,
-            contact_velocity_sd: 0.2,
-            contact_height_sd: 0.05,
+            contact_velocity_sd: 0.02,
+            contact_height_sd: 0.02,
             ground_height_m: 0.0,
-            joints: JointModel::Soft { sd_rad: 0.02 },
+            joints: JointModel::Soft { sd_rad: 0.1 },
             contact_points: ContactPoints::Centre,
             range_limits: true,
-            project: false,
+            project: true,
         }
     }
 }
