@@ -596,47 +596,43 @@ mod tests {
         }
     }
 
-    /// Thesis §4.2.3 (tables 4.7/4.8) on a reduced systematic grid of the bundled walk:
-    /// one right-leg sensor at a time, θ_seg and θ_lat ∈ {−10, 0, 10}°, against its
-    /// configuration's error-free track. Asserted, as they hold for this pipeline:
-    /// - at the pelvis, θ_lat explains e_R more than θ_seg for Fx and Fz, in both
-    ///   configurations, and the pelvis gives nearly the same mean r (within .03) in both;
-    /// - at the anterior shank, θ_lat dominates Fx and Fz;
-    /// - at the thigh, θ_lat dominates My in both configurations.
+    /// Thesis §4.2.3 (tables 4.7/4.8) on a reduced systematic design of the bundled walk:
+    /// one right-leg sensor at a time, pure errors θ_seg = ±10° or θ_lat = ±10°, against
+    /// its configuration's error-free track. On such a design (with the error-free
+    /// corner, e_R = 0) r(|θ_lat|, e_R) > r(|θ_seg|, e_R) is the same as "the θ_lat
+    /// errors give the larger mean e_R", which is what is compared. Asserted, as they
+    /// hold for this pipeline (by at least 10 % of the smaller e_R):
+    /// - θ_lat matters more than θ_seg for Fx and Fz at the pelvis, Fz and My at the
+    ///   anterior thigh and shank, and Fx, Fz and My at the lateral thigh and shank;
+    /// - at the anterior foot θ_seg matters more for Fy (a dorsal sensor's θ_seg is a
+    ///   subtalar eversion error);
+    /// - the pelvis gives nearly the same mean r (within .03) in both configurations.
     ///
-    /// The findings that do not hold here (θ_seg dominating at the lateral thigh and
-    /// shank, My at the pelvis; README "I2S studies") are printed, not asserted.
+    /// The cells that do not hold here (My at the pelvis, and ties) are printed, not
+    /// asserted; README "I2S studies" has the full systematic study.
     #[test]
-    fn thesis_findings_on_a_reduced_systematic_grid() {
-        use i2s_biomech::numeric::stats::pearson;
+    fn thesis_findings_on_a_reduced_systematic_design() {
         let ctx = context();
         let s = PipelineSettings::default();
-        let comps = ["fx", "fz", "my"];
-        let groups = [
-            ("pelvis", Configuration::Anterior),
-            ("pelvis", Configuration::Lateral),
-            ("thigh_r", Configuration::Anterior),
-            ("thigh_r", Configuration::Lateral),
-            ("shank_r", Configuration::Anterior),
-        ];
-        let angles = [-10.0, 0.0, 10.0];
-        let mut jobs = Vec::new();
-        for (g, (mount, config)) in groups.iter().enumerate() {
-            for &seg in &angles {
-                for &lat in &angles {
-                    jobs.push((g, *mount, *config, seg, lat));
-                }
+        let comps = ["fx", "fy", "fz", "mx", "my", "mz"];
+        let mut groups = Vec::new();
+        for mount in ["pelvis", "thigh_r", "shank_r", "foot_r"] {
+            for config in [Configuration::Anterior, Configuration::Lateral] {
+                groups.push((mount, config));
             }
         }
-        // (group, |θ_seg|, |θ_lat|, r per component, e_R per component), two threads.
-        type Row = (usize, f64, f64, Vec<f64>, Vec<f64>);
-        let run = |part: &[(usize, &str, Configuration, f64, f64)]| -> Vec<Row> {
+        // (group, is θ_lat, r per component, e_R per component).
+        type Row = (usize, bool, Vec<f64>, Vec<f64>);
+        let mut jobs = Vec::new();
+        for g in 0..groups.len() {
+            for (seg, lat) in [(10.0, 0.0), (-10.0, 0.0), (0.0, 10.0), (0.0, -10.0)] {
+                jobs.push((g, seg, lat));
+            }
+        }
+        let run = |part: &[(usize, f64, f64)]| -> Vec<Row> {
             part.iter()
-                .map(|&(g, mount, config, seg, lat)| {
-                    if seg == 0.0 && lat == 0.0 {
-                        // The baseline itself (the test above): r = 1, e_R = 0.
-                        return (g, 0.0, 0.0, vec![1.0; 3], vec![0.0; 3]);
-                    }
+                .map(|&(g, seg, lat)| {
+                    let (mount, config) = groups[g];
                     let sample = I2sSample {
                         config,
                         errors: vec![(mount.into(), I2sError::from_degrees(seg, lat))],
@@ -644,7 +640,7 @@ mod tests {
                     let m = sample_job(&ctx, &s, &sample, 3).unwrap().metrics;
                     let r = comps.iter().map(|c| m[&format!("r_{c}")]).collect();
                     let e = comps.iter().map(|c| m[&format!("eR_{c}")]).collect();
-                    (g, seg.abs(), lat.abs(), r, e)
+                    (g, lat != 0.0, r, e)
                 })
                 .collect()
         };
@@ -656,47 +652,71 @@ mod tests {
             v.extend(b);
             v
         });
-        // Per group and component: r(|θ_seg|, e_R), r(|θ_lat|, e_R), mean r.
-        let stats = |g: usize, c: usize| -> (f64, f64, f64) {
-            let mine: Vec<&Row> = rows.iter().filter(|r| r.0 == g).collect();
-            let e: Vec<f64> = mine.iter().map(|r| r.4[c]).collect();
-            let ts: Vec<f64> = mine.iter().map(|r| r.1).collect();
-            let tl: Vec<f64> = mine.iter().map(|r| r.2).collect();
-            let mean_r = mine.iter().map(|r| r.3[c]).sum::<f64>() / mine.len() as f64;
-            (pearson(&ts, &e), pearson(&tl, &e), mean_r)
+        let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
+        // Mean e_R of the θ_seg and of the θ_lat errors, and the mean r, per group and
+        // component.
+        let e_of = |g: usize, c: usize, lat: bool| {
+            mean(
+                rows.iter()
+                    .filter(|r| r.0 == g && r.1 == lat)
+                    .map(|r| r.3[c])
+                    .collect(),
+            )
         };
+        let r_of =
+            |g: usize, c: usize| mean(rows.iter().filter(|r| r.0 == g).map(|r| r.2[c]).collect());
         for (g, (mount, config)) in groups.iter().enumerate() {
-            for (c, name) in comps.iter().enumerate() {
-                let (rs, rl, mr) = stats(g, c);
-                println!(
-                    "{mount} {config:?} {name}: r(|θ_seg|,eR) {rs:.3}  r(|θ_lat|,eR) {rl:.3}  mean r {mr:.4}"
-                );
-            }
+            let cells: Vec<String> = comps
+                .iter()
+                .enumerate()
+                .map(|(c, n)| {
+                    format!(
+                        "{n} e_R seg {:.3} lat {:.3} r {:.3}",
+                        e_of(g, c, false),
+                        e_of(g, c, true),
+                        r_of(g, c)
+                    )
+                })
+                .collect();
+            println!("{mount} {config:?}: {}", cells.join(" | "));
         }
-        let lat_dominates = |g: usize, c: usize| {
-            let (rs, rl, _) = stats(g, c);
+        let group = |mount: &str, config: Configuration| {
+            groups
+                .iter()
+                .position(|&(m, c)| m == mount && c == config)
+                .unwrap()
+        };
+        let comp = |n: &str| comps.iter().position(|&c| c == n).unwrap();
+        let dominates = |mount: &str, config: Configuration, c: &str, lat: bool| {
+            let (g, k) = (group(mount, config), comp(c));
+            let (big, small) = (e_of(g, k, lat), e_of(g, k, !lat));
             assert!(
-                rl > rs,
-                "{} {:?} {}: θ_lat {rl:.3} should explain e_R more than θ_seg {rs:.3}",
-                groups[g].0,
-                groups[g].1,
-                comps[c]
+                big > 1.1 * small,
+                "{mount} {config:?} {c}: θ_{} should matter more (mean e_R {big:.4} against {small:.4})",
+                if lat { "lat" } else { "seg" }
             );
         };
-        for g in [0, 1] {
-            lat_dominates(g, 0);
-            lat_dominates(g, 1);
+        use Configuration::{Anterior, Lateral};
+        for config in [Anterior, Lateral] {
+            dominates("pelvis", config, "fx", true);
+            dominates("pelvis", config, "fz", true);
         }
-        lat_dominates(4, 0);
-        lat_dominates(4, 1);
-        lat_dominates(2, 2);
-        lat_dominates(3, 2);
-        for c in 0..3 {
-            let (a, b) = (stats(0, c).2, stats(1, c).2);
+        for mount in ["thigh_r", "shank_r"] {
+            dominates(mount, Anterior, "fz", true);
+            dominates(mount, Anterior, "my", true);
+            for c in ["fx", "fz", "my"] {
+                dominates(mount, Lateral, c, true);
+            }
+        }
+        dominates("foot_r", Anterior, "fy", false);
+        let (a, l) = (group("pelvis", Anterior), group("pelvis", Lateral));
+        for c in ["fx", "fz", "my"] {
+            let k = comp(c);
             assert!(
-                (a - b).abs() < 0.03,
-                "pelvis {}: mean r {a:.3} (anterior) vs {b:.3} (lateral)",
-                comps[c]
+                (r_of(a, k) - r_of(l, k)).abs() < 0.03,
+                "pelvis {c}: mean r {:.3} (anterior) vs {:.3} (lateral)",
+                r_of(a, k),
+                r_of(l, k)
             );
         }
     }
