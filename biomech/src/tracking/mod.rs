@@ -87,7 +87,12 @@
 //! the dynamics' contact model (full strength below 0.1 m/s) turns into a lost push-off
 //! (`i2s_probe` example, 12° θ_seg on the right thigh). With the gyroscope noise above,
 //! the firm hold measures as well against the marker-based prediction (bundled r Fy
-//! .931, Mx .867) and the foot stays put.
+//! .931, Mx .867) and the foot stays put. A moving foot is kept off the floor (`floor`):
+//! a point the prediction puts under it gets the height row alone. Without it, 30 of
+//! 100 Monte Carlo ±12° tracks of the thesis' walk 1 (few resting samples) sank a foot
+//! 5 cm under the floor in a tenth of the samples and counted as diverged; with it none.
+//! Error-free it costs 0.15° of left hip rotation there (1.09° worst, the one DoF above
+//! 1° on the four walks).
 //!
 //! **Range limits** (eq. 2.3): after every update the coordinates are clamped to the
 //! model's ranges.
@@ -126,6 +131,12 @@ use crate::model::{JointDrive, JointKind, Model, Poses};
 use crate::numeric::wrap_angle as wrap;
 use crate::{Error, Result};
 
+/// With `floor`, how far a moving foot's point may sink under the floor, m. Measured
+/// on the thesis' walk 1 (Monte Carlo ±12°, 100 samples): with 0.01 m, 8 tracks still
+/// put a foot 5 cm under the floor in a tenth of the samples (none with 0; 30 without
+/// the floor rows), while error-free the worst joint RMSE there is 0.97° against 1.09°.
+pub const FLOOR_MARGIN_M: f64 = 0.0;
+
 /// Tracker settings (module doc).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -158,6 +169,9 @@ pub struct TrackerSettings {
     pub contact_points: ContactPoints,
     /// Clamp coordinates to the model's ranges (eq. 2.3).
     pub range_limits: bool,
+    /// Keep a moving foot off the floor: a point the prediction puts under it gets a
+    /// height measurement (as a resting foot's, without the velocity rows).
+    pub floor: bool,
     /// Soft or unconstrained joints: fit the model's own joints to the tracked segment
     /// poses ([`project`]) instead of dropping the extra DoFs.
     pub project: bool,
@@ -206,6 +220,7 @@ impl Default for TrackerSettings {
             contact_points: ContactPoints::Centre,
             range_limits: true,
             project: true,
+            floor: true,
         }
     }
 }
@@ -1267,34 +1282,55 @@ fn track_on(
             // each block's residual is taken there too, so the blocks act as one update.
         }
         // Contact.
+        // How far under the floor a moving foot's point may go before it is held.
+        let floor_z = settings.ground_height_m - FLOOR_MARGIN_M;
         for foot in 0..2 {
-            if !contact[foot][k] {
+            // A resting foot's points are held still and on the floor; a moving foot's
+            // points that the prediction puts under the floor get a height row (`floor`).
+            let resting = contact[foot][k];
+            let held: Vec<usize> = (0..ev.points[foot].len())
+                .filter(|&row| resting || (settings.floor && base.points[foot][row].0.z < floor_z))
+                .collect();
+            if held.is_empty() {
                 continue;
             }
+            let per = if resting { 4 } else { 1 };
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
-            let rows = 4 * ev.points[foot].len();
+            let rows = per * held.len();
             // Columns: the chain's q, then its q̇ (the order of `foot_cols`).
             let nc = chain.len();
             let mut h = DMatrix::zeros(rows, 2 * nc);
             let mut r = Vec::with_capacity(rows);
             let mut var = Vec::with_capacity(rows);
             let cols = &foot_cols[foot];
-            for (row, lp) in ev.points[foot].iter().enumerate() {
+            for (n, &row) in held.iter().enumerate() {
+                let lp = &ev.points[foot][row];
                 let jp = model.point_jacobian(&poses, b, lp);
                 let (p, v) = base.points[foot][row];
+                let at = per * n;
                 for (a, &i) in chain.iter().enumerate() {
                     let c = idx[i];
-                    for d in 0..3 {
-                        h[(4 * row + d, nc + a)] = jp[(d, c)];
+                    if resting {
+                        for d in 0..3 {
+                            h[(at + d, nc + a)] = jp[(d, c)];
+                        }
                     }
-                    h[(4 * row + 3, a)] = jp[(2, c)];
+                    h[(at + per - 1, a)] = jp[(2, c)];
                 }
-                for d in 0..3 {
-                    r.push(-v[d]);
-                    var.push(settings.contact_velocity_sd.powi(2));
+                if resting {
+                    for d in 0..3 {
+                        r.push(-v[d]);
+                        var.push(settings.contact_velocity_sd.powi(2));
+                    }
                 }
-                r.push(settings.ground_height_m - p.z);
+                r.push(
+                    if resting {
+                        settings.ground_height_m
+                    } else {
+                        floor_z
+                    } - p.z,
+                );
                 var.push(settings.contact_height_sd.powi(2));
             }
             match f.update(&h, cols, &r, &var, &x_bar) {
