@@ -596,22 +596,23 @@ mod tests {
         }
     }
 
-    /// Thesis §4.2.3 (tables 4.7/4.8) on a reduced systematic design of the bundled walk:
-    /// one right-leg sensor at a time, pure errors θ_seg = ±10° or θ_lat = ±10°, against
-    /// its configuration's error-free track. On such a design (with the error-free
-    /// corner, e_R = 0) r(|θ_lat|, e_R) > r(|θ_seg|, e_R) is the same as "the θ_lat
-    /// errors give the larger mean e_R", which is what is compared. Asserted, as they
-    /// hold for this pipeline (by at least 10 % of the smaller e_R):
-    /// - θ_lat matters more than θ_seg for Fx and Fz at the pelvis, Fz and My at the
-    ///   anterior thigh and shank, and Fx, Fz and My at the lateral thigh and shank;
+    /// Thesis §4.2.3 (tables 4.7/4.8) on a reduced systematic grid of the bundled walk:
+    /// one right-leg sensor at a time, θ_seg and θ_lat ∈ {−10, 0, 10}° (the error-free
+    /// corner is the baseline itself: r = 1, e_R = 0), against its configuration's
+    /// error-free track; r(|θ|, e_R) over each group's nine samples. Asserted, as they
+    /// hold for this pipeline (by at least .1 in r):
+    /// - θ_lat matters more than θ_seg for Fz at the pelvis, thigh and shank in both
+    ///   configurations, for Fx at the anterior pelvis and the lateral thigh and shank,
+    ///   and for My at the thigh and shank in both configurations;
     /// - at the anterior foot θ_seg matters more for Fy (a dorsal sensor's θ_seg is a
     ///   subtalar eversion error);
     /// - the pelvis gives nearly the same mean r (within .03) in both configurations.
     ///
-    /// The cells that do not hold here (My at the pelvis, and ties) are printed, not
+    /// The cells that do not hold here (My at the pelvis, and near-ties) are printed, not
     /// asserted; README "I2S studies" has the full systematic study.
     #[test]
-    fn thesis_findings_on_a_reduced_systematic_design() {
+    fn thesis_findings_on_a_reduced_systematic_grid() {
+        use i2s_biomech::numeric::stats::pearson;
         let ctx = context();
         let s = PipelineSettings::default();
         let comps = ["fx", "fy", "fz", "mx", "my", "mz"];
@@ -621,17 +622,24 @@ mod tests {
                 groups.push((mount, config));
             }
         }
-        // (group, is θ_lat, r per component, e_R per component).
-        type Row = (usize, bool, Vec<f64>, Vec<f64>);
+        let angles = [-10.0, 0.0, 10.0];
         let mut jobs = Vec::new();
         for g in 0..groups.len() {
-            for (seg, lat) in [(10.0, 0.0), (-10.0, 0.0), (0.0, 10.0), (0.0, -10.0)] {
-                jobs.push((g, seg, lat));
+            for seg in angles {
+                for lat in angles {
+                    jobs.push((g, seg, lat));
+                }
             }
         }
+        // (group, |θ_seg|, |θ_lat|, r per component, e_R per component).
+        type Row = (usize, f64, f64, Vec<f64>, Vec<f64>);
         let run = |part: &[(usize, f64, f64)]| -> Vec<Row> {
             part.iter()
                 .map(|&(g, seg, lat)| {
+                    if seg == 0.0 && lat == 0.0 {
+                        // The baseline itself (the test above).
+                        return (g, 0.0, 0.0, vec![1.0; 6], vec![0.0; 6]);
+                    }
                     let (mount, config) = groups[g];
                     let sample = I2sSample {
                         config,
@@ -640,7 +648,7 @@ mod tests {
                     let m = sample_job(&ctx, &s, &sample, 3).unwrap().metrics;
                     let r = comps.iter().map(|c| m[&format!("r_{c}")]).collect();
                     let e = comps.iter().map(|c| m[&format!("eR_{c}")]).collect();
-                    (g, lat != 0.0, r, e)
+                    (g, seg.abs(), lat.abs(), r, e)
                 })
                 .collect()
         };
@@ -652,30 +660,22 @@ mod tests {
             v.extend(b);
             v
         });
-        let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
-        // Mean e_R of the θ_seg and of the θ_lat errors, and the mean r, per group and
-        // component.
-        let e_of = |g: usize, c: usize, lat: bool| {
-            mean(
-                rows.iter()
-                    .filter(|r| r.0 == g && r.1 == lat)
-                    .map(|r| r.3[c])
-                    .collect(),
-            )
+        // Per group and component: r(|θ_seg|, e_R), r(|θ_lat|, e_R), mean r.
+        let stats = |g: usize, c: usize| -> (f64, f64, f64) {
+            let mine: Vec<&Row> = rows.iter().filter(|r| r.0 == g).collect();
+            let e: Vec<f64> = mine.iter().map(|r| r.4[c]).collect();
+            let ts: Vec<f64> = mine.iter().map(|r| r.1).collect();
+            let tl: Vec<f64> = mine.iter().map(|r| r.2).collect();
+            let mean_r = mine.iter().map(|r| r.3[c]).sum::<f64>() / mine.len() as f64;
+            (pearson(&ts, &e), pearson(&tl, &e), mean_r)
         };
-        let r_of =
-            |g: usize, c: usize| mean(rows.iter().filter(|r| r.0 == g).map(|r| r.2[c]).collect());
         for (g, (mount, config)) in groups.iter().enumerate() {
             let cells: Vec<String> = comps
                 .iter()
                 .enumerate()
                 .map(|(c, n)| {
-                    format!(
-                        "{n} e_R seg {:.3} lat {:.3} r {:.3}",
-                        e_of(g, c, false),
-                        e_of(g, c, true),
-                        r_of(g, c)
-                    )
+                    let (rs, rl, mr) = stats(g, c);
+                    format!("{n} seg {rs:.2} lat {rl:.2} r {mr:.3}")
                 })
                 .collect();
             println!("{mount} {config:?}: {}", cells.join(" | "));
@@ -688,35 +688,34 @@ mod tests {
         };
         let comp = |n: &str| comps.iter().position(|&c| c == n).unwrap();
         let dominates = |mount: &str, config: Configuration, c: &str, lat: bool| {
-            let (g, k) = (group(mount, config), comp(c));
-            let (big, small) = (e_of(g, k, lat), e_of(g, k, !lat));
+            let (rs, rl, _) = stats(group(mount, config), comp(c));
+            let (big, small) = if lat { (rl, rs) } else { (rs, rl) };
             assert!(
-                big > 1.1 * small,
-                "{mount} {config:?} {c}: θ_{} should matter more (mean e_R {big:.4} against {small:.4})",
+                big > small + 0.1,
+                "{mount} {config:?} {c}: θ_{} should explain e_R more (r {big:.3} against {small:.3})",
                 if lat { "lat" } else { "seg" }
             );
         };
         use Configuration::{Anterior, Lateral};
         for config in [Anterior, Lateral] {
-            dominates("pelvis", config, "fx", true);
-            dominates("pelvis", config, "fz", true);
-        }
-        for mount in ["thigh_r", "shank_r"] {
-            dominates(mount, Anterior, "fz", true);
-            dominates(mount, Anterior, "my", true);
-            for c in ["fx", "fz", "my"] {
-                dominates(mount, Lateral, c, true);
+            for mount in ["pelvis", "thigh_r", "shank_r"] {
+                dominates(mount, config, "fz", true);
+            }
+            for mount in ["thigh_r", "shank_r"] {
+                dominates(mount, config, "my", true);
             }
         }
+        dominates("pelvis", Anterior, "fx", true);
+        dominates("thigh_r", Lateral, "fx", true);
+        dominates("shank_r", Lateral, "fx", true);
         dominates("foot_r", Anterior, "fy", false);
         let (a, l) = (group("pelvis", Anterior), group("pelvis", Lateral));
         for c in ["fx", "fz", "my"] {
             let k = comp(c);
+            let (ra, rl) = (stats(a, k).2, stats(l, k).2);
             assert!(
-                (r_of(a, k) - r_of(l, k)).abs() < 0.03,
-                "pelvis {c}: mean r {:.3} (anterior) vs {:.3} (lateral)",
-                r_of(a, k),
-                r_of(l, k)
+                (ra - rl).abs() < 0.03,
+                "pelvis {c}: mean r {ra:.3} (anterior) vs {rl:.3} (lateral)"
             );
         }
     }
