@@ -189,8 +189,9 @@ impl Coordinator for Service {
             let only_there: Vec<&str> = theirs.difference(&mine).copied().collect();
             return Err(Error::Protocol(format!(
                 "worker `{}` was built with other pipeline settings than this coordinator \
-                 (settings only the coordinator knows: [{}]; only the worker knows: [{}]): \
-                 run a worker built from the same release as the coordinator",
+                 (settings only the coordinator knows: [{}]; only the worker knows: [{}]; \
+                 `defaults=` differs when the default values do): run a worker built from \
+                 the same release as the coordinator",
                 r.worker_name,
                 only_here.join(", "),
                 only_there.join(", ")

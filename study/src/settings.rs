@@ -530,11 +530,19 @@ pub fn setting_names() -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// The settings' field names, sorted and comma-separated: what a worker announces at
-/// registration so that a worker built with other settings is refused up front.
+/// The settings' field names, sorted and comma-separated, then `defaults=` and the
+/// first 16 hex digits of the SHA-256 of the defaults as JSON: what a worker announces
+/// at registration so that a worker built with other settings, or with other default
+/// values (a spec leaves most of them out), is refused up front instead of computing
+/// other numbers for the same spec.
 pub fn schema_fingerprint() -> String {
+    use sha2::{Digest, Sha256};
     let mut names = setting_names();
     names.sort();
+    let defaults = serde_json::to_string(&PipelineSettings::default()).expect("settings serialize");
+    let hash = Sha256::digest(defaults.as_bytes());
+    let hex: String = hash.iter().take(8).map(|b| format!("{b:02x}")).collect();
+    names.push(format!("defaults={hex}"));
     names.join(",")
 }
 

@@ -198,6 +198,18 @@ async fn worker_with_other_pipeline_settings_is_refused() {
         e.contains("friction_mu") && e.contains("friction_coefficient"),
         "{e}"
     );
+    // The same names with other default values (another release's tracker, say).
+    let mut cfg = test_worker_config(&c.server.url(), "skewed2", 1, &c.dir.path().join("cache"));
+    let at = cfg
+        .pipeline_schema
+        .find("defaults=")
+        .expect("fingerprint has defaults=");
+    cfg.pipeline_schema = format!("{}defaults=0000000000000000", &cfg.pipeline_schema[..at]);
+    let e = i2s_worker::client::run(cfg, Arc::new(TestExecutor::new()), std::future::pending())
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("defaults=0000000000000000"), "{e}");
     c.shutdown().await;
 }
 
