@@ -1288,23 +1288,23 @@ fn track_on(
             // A resting foot's points are held still and on the floor; a moving foot's
             // points that the prediction puts under the floor get a height row (`floor`).
             let resting = contact[foot][k];
-            let held: Vec<usize> = (0..ev.points[foot].len())
-                .filter(|&row| resting || (settings.floor && base.points[foot][row].0.z < floor_z))
-                .collect();
-            if held.is_empty() {
+            let is_held =
+                |row: &usize| resting || (settings.floor && base.points[foot][*row].0.z < floor_z);
+            let n_held = (0..ev.points[foot].len()).filter(is_held).count();
+            if n_held == 0 {
                 continue;
             }
             let per = if resting { 4 } else { 1 };
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
-            let rows = per * held.len();
+            let rows = per * n_held;
             // Columns: the chain's q, then its q̇ (the order of `foot_cols`).
             let nc = chain.len();
             let mut h = DMatrix::zeros(rows, 2 * nc);
             let mut r = Vec::with_capacity(rows);
             let mut var = Vec::with_capacity(rows);
             let cols = &foot_cols[foot];
-            for (n, &row) in held.iter().enumerate() {
+            for (n, row) in (0..ev.points[foot].len()).filter(is_held).enumerate() {
                 let lp = &ev.points[foot][row];
                 let jp = model.point_jacobian(&poses, b, lp);
                 let (p, v) = base.points[foot][row];
@@ -1531,41 +1531,22 @@ fn initial_pose(
         .filter(|&c| model.coords[c].kind == JointKind::Hinge)
         .collect();
     let (lo, hi) = model.bounds();
-    let cost_and_fit = |q: &mut Vec<f64>| -> f64 {
-        let mut cost = 0.0;
-        for _ in 0..30 {
-            let poses = model.forward(q);
-            let m = 3 * placements.len();
-            let mut j = DMatrix::zeros(m, rot.len());
-            let mut e = DVector::zeros(m);
-            cost = 0.0;
-            for (i, pl) in placements.iter().enumerate() {
-                let cur = poses.body[pl.body].rotation;
-                let err = (targets[i] * cur.inverse()).scaled_axis();
-                cost += err.norm_squared();
-                let jw = model.angular_jacobian(&poses, pl.body);
-                for (a, &c) in rot.iter().enumerate() {
-                    for r in 0..3 {
-                        j[(3 * i + r, a)] = jw[(r, c)];
-                    }
-                }
-                for r in 0..3 {
-                    e[3 * i + r] = err[r];
-                }
-            }
-            let jt = j.transpose();
-            let a = &jt * &j + DMatrix::identity(rot.len(), rot.len()) * 1e-6;
-            let Some(ch) = a.cholesky() else { break };
-            let step = ch.solve(&(&jt * &e));
-            for (a, &c) in rot.iter().enumerate() {
-                q[c] = (q[c] + step[a]).clamp(lo[c], hi[c]);
-            }
-            if step.norm() < 1e-10 {
-                break;
-            }
-        }
-        cost
+    let fit = project::SegmentFit {
+        cols: &rot,
+        iterations: 30,
+        step_tol: 1e-10,
+        damping: 1e-6,
     };
+    let seg_targets: Vec<project::SegmentTarget> = placements
+        .iter()
+        .zip(&targets)
+        .map(|(pl, t)| project::SegmentTarget {
+            body: pl.body,
+            rotation: *t,
+            origin: None,
+        })
+        .collect();
+    let cost_and_fit = |q: &mut Vec<f64>| fit.run(model, q, &seg_targets);
     let heading = model.coord_id("pelvis_rotation").ok();
     let mut best: Option<(f64, Vec<f64>)> = None;
     for start in 0..4 {

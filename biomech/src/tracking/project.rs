@@ -17,10 +17,11 @@
 //! tracked world orientation and origin of `b` and `L` = 0.1 m weighs a position error of
 //! 1 cm like an orientation error of 0.1 rad (5.7°). Gauss–Newton from the tracked
 //! coordinates without their extra DoFs, with the angular and point Jacobians of the
-//! model; at most [`ITERATIONS`] steps, stopping when a step is below 1e-9. Coordinates
+//! model ([`SegmentFit`]); at most [`ITERATIONS`] steps, stopping when a step is below
+//! 1e-9. Coordinates
 //! that are locked (not tracked) stay at their values.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 
 use crate::model::Model;
 
@@ -42,50 +43,107 @@ pub fn project(
 ) -> Vec<Vec<f64>> {
     let nq = rigid.nq();
     let cols: Vec<usize> = (0..nq).filter(|&k| free[k]).collect();
-    let (lo, hi) = rigid.bounds();
+    let fit = SegmentFit {
+        cols: &cols,
+        iterations: ITERATIONS,
+        step_tol: 1e-9,
+        damping: 1e-9,
+    };
     q_ext
         .iter()
         .map(|qe| {
             let target = extended.forward(qe);
+            let targets: Vec<SegmentTarget> = bodies
+                .iter()
+                .map(|&b| SegmentTarget {
+                    body: b,
+                    rotation: target.body[b].rotation,
+                    origin: Some(target.body[b].translation.vector),
+                })
+                .collect();
             let mut q = qe[..nq].to_vec();
-            for _ in 0..ITERATIONS {
-                let poses = rigid.forward(&q);
-                let m = 6 * bodies.len();
-                let mut j = DMatrix::zeros(m, cols.len());
-                let mut r = DVector::zeros(m);
-                for (i, &b) in bodies.iter().enumerate() {
-                    let want = &target.body[b];
-                    let have = &poses.body[b];
-                    let e = (want.rotation * have.rotation.inverse()).scaled_axis();
-                    let dp = (want.translation.vector - have.translation.vector) / POSITION_SCALE_M;
-                    let jw = rigid.angular_jacobian(&poses, b);
-                    let jp = rigid.point_jacobian(&poses, b, &nalgebra::Vector3::zeros());
-                    for a in 0..3 {
-                        r[6 * i + a] = e[a];
-                        r[6 * i + 3 + a] = dp[a];
-                        for (c, &k) in cols.iter().enumerate() {
-                            j[(6 * i + a, c)] = jw[(a, k)];
-                            j[(6 * i + 3 + a, c)] = jp[(a, k)] / POSITION_SCALE_M;
-                        }
-                    }
-                }
-                let jt = j.transpose();
-                let mut a = &jt * &j;
-                for d in 0..cols.len() {
-                    a[(d, d)] += 1e-9;
-                }
-                let Some(chol) = a.cholesky() else { break };
-                let step = chol.solve(&(&jt * &r));
-                for (c, &k) in cols.iter().enumerate() {
-                    q[k] = (q[k] + step[c]).clamp(lo[k], hi[k]);
-                }
-                if step.amax() < 1e-9 {
-                    break;
-                }
-            }
+            fit.run(rigid, &mut q, &targets);
             q
         })
         .collect()
+}
+
+/// A segment's target pose in a [`SegmentFit`]: its world orientation and, when given,
+/// its world origin (weighed by [`POSITION_SCALE_M`]).
+pub(crate) struct SegmentTarget {
+    pub body: usize,
+    pub rotation: UnitQuaternion<f64>,
+    pub origin: Option<Vector3<f64>>,
+}
+
+/// Gauss–Newton on the coordinates `cols` of a model so that its segments take their
+/// target poses: residuals `log(R* R(q)ᵀ)` (and `(p* − p(q)) / L`), the model's angular
+/// and point Jacobians, `(JᵀJ + damping·I) δ = Jᵀr`, steps clamped to the coordinates'
+/// ranges; at most `iterations` steps, stopping when ‖δ‖ < `step_tol`. Used by
+/// [`project`] and by the tracker's start from TRIAD (orientations only).
+pub(crate) struct SegmentFit<'a> {
+    pub cols: &'a [usize],
+    pub iterations: usize,
+    pub step_tol: f64,
+    pub damping: f64,
+}
+
+impl SegmentFit<'_> {
+    /// Runs the fit from `q`, in place; returns the squared orientation residual at the
+    /// last state evaluated.
+    pub fn run(&self, model: &Model, q: &mut [f64], targets: &[SegmentTarget]) -> f64 {
+        let (lo, hi) = model.bounds();
+        let rows: usize = targets
+            .iter()
+            .map(|t| if t.origin.is_some() { 6 } else { 3 })
+            .sum();
+        let n = self.cols.len();
+        let mut cost = 0.0;
+        for _ in 0..self.iterations {
+            let poses = model.forward(q);
+            let mut j = DMatrix::zeros(rows, n);
+            let mut r = DVector::zeros(rows);
+            cost = 0.0;
+            let mut at = 0;
+            for t in targets {
+                let e = (t.rotation * poses.body[t.body].rotation.inverse()).scaled_axis();
+                cost += e.norm_squared();
+                let jw = model.angular_jacobian(&poses, t.body);
+                for a in 0..3 {
+                    r[at + a] = e[a];
+                    for (c, &k) in self.cols.iter().enumerate() {
+                        j[(at + a, c)] = jw[(a, k)];
+                    }
+                }
+                at += 3;
+                if let Some(p) = t.origin {
+                    let dp = (p - poses.body[t.body].translation.vector) / POSITION_SCALE_M;
+                    let jp = model.point_jacobian(&poses, t.body, &Vector3::zeros());
+                    for a in 0..3 {
+                        r[at + a] = dp[a];
+                        for (c, &k) in self.cols.iter().enumerate() {
+                            j[(at + a, c)] = jp[(a, k)] / POSITION_SCALE_M;
+                        }
+                    }
+                    at += 3;
+                }
+            }
+            let jt = j.transpose();
+            let mut a = &jt * &j;
+            for d in 0..n {
+                a[(d, d)] += self.damping;
+            }
+            let Some(chol) = a.cholesky() else { break };
+            let step = chol.solve(&(&jt * &r));
+            for (c, &k) in self.cols.iter().enumerate() {
+                q[k] = (q[k] + step[c]).clamp(lo[k], hi[k]);
+            }
+            if step.norm() < self.step_tol {
+                break;
+            }
+        }
+        cost
+    }
 }
 
 #[cfg(test)]
