@@ -1045,11 +1045,7 @@ impl Writer {
     }
 
     async fn extend(&mut self, name: &str, n_new: u64) -> Result<ExtendOutcome> {
-        let row = sqlx::query("SELECT id, spec_json, job_count, state FROM studies WHERE name = ?")
-            .bind(name)
-            .fetch_optional(&mut self.conn)
-            .await?
-            .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
+        let row = study_row(&mut self.conn, name, "id, spec_json, job_count, state").await?;
         let id: i64 = row.get(0);
         let spec_json: String = row.get(1);
         let job_count = row.get::<i64, _>(2) as u64;
@@ -1747,11 +1743,7 @@ impl Writer {
     }
 
     async fn delete(&mut self, name: &str) -> Result<DeleteOutcome> {
-        let row = sqlx::query("SELECT id, state FROM studies WHERE name = ?")
-            .bind(name)
-            .fetch_optional(&mut self.conn)
-            .await?
-            .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
+        let row = study_row(&mut self.conn, name, "id, state").await?;
         let sid: i64 = row.get(0);
         let state = StudyState::parse(&row.get::<String, _>(1))?;
         if state.is_open() {
@@ -1814,11 +1806,7 @@ impl Writer {
     }
 
     async fn cancel(&mut self, name: &str) -> Result<u64> {
-        let row = sqlx::query("SELECT id FROM studies WHERE name = ?")
-            .bind(name)
-            .fetch_optional(&mut self.conn)
-            .await?
-            .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))?;
+        let row = study_row(&mut self.conn, name, "id").await?;
         let sid: i64 = row.get(0);
         let t = now();
         let n = sqlx::query(
@@ -1946,18 +1934,25 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
     Ok(out)
 }
 
+/// The `studies` row named `name` with `columns`, or `NotFound` naming it.
+async fn study_row<'e, E>(ex: E, name: &str, columns: &str) -> Result<sqlx::sqlite::SqliteRow>
+where
+    E: sqlx::SqliteExecutor<'e>,
+{
+    sqlx::query(&format!("SELECT {columns} FROM studies WHERE name = ?"))
+        .bind(name)
+        .fetch_optional(ex)
+        .await?
+        .ok_or_else(|| Error::NotFound(format!("no study named `{name}`")))
+}
+
 /// Every job of a study by index, read from any pool.
 pub async fn export(
     pool: &SqlitePool,
     study: &str,
     with_artifacts: bool,
 ) -> Result<Vec<ExportRow>> {
-    let sid: i64 = sqlx::query("SELECT id FROM studies WHERE name = ?")
-        .bind(study)
-        .fetch_optional(pool)
-        .await?
-        .ok_or_else(|| Error::NotFound(format!("no study named `{study}`")))?
-        .get(0);
+    let sid: i64 = study_row(pool, study, "id").await?.get(0);
     let sql = format!(
         "SELECT idx, params, baseline, state, attempt, failures, worker, leased_at, finished_at, run_seconds, last_error, metrics, {}
          FROM jobs WHERE study_id = ? ORDER BY idx",
