@@ -44,6 +44,12 @@ pub struct TrackingCheck {
     pub dofs: Vec<DofError>,
     /// The tracked prediction against the marker-based one (mean over feet).
     pub against_markers: PredictionAgreement,
+    /// The same for the reference filtered twice (the downstream filter applied to the
+    /// filtered reference, no tracking): what filtering twice costs by itself.
+    pub filter_floor: PredictionAgreement,
+    /// The tracked prediction against that of the reference filtered twice: the
+    /// tracker's own part, both sides filtered alike.
+    pub against_filtered_twice: PredictionAgreement,
     /// r against the plates of the marker-based and of the tracked prediction (mean over
     /// feet), when the trial has plates.
     pub plates_r_markers: Option<[f64; 6]>,
@@ -139,6 +145,11 @@ pub fn check_tracking(
     let d = ctx.solve(&tracked.q_filtered, settings)?;
     let dyn_s = t0.elapsed().as_secs_f64();
     let against_markers = validate::compare_predictions(&base, &d, validate::STANCE_MIN_FZ_BW);
+    let twice_pred = ctx.solve(&twice, settings)?;
+    let filter_floor =
+        validate::compare_predictions(&base, &twice_pred, validate::STANCE_MIN_FZ_BW);
+    let against_filtered_twice =
+        validate::compare_predictions(&twice_pred, &d, validate::STANCE_MIN_FZ_BW);
     let plates = |r: &i2s_biomech::dynamics::DynamicsResult| {
         validate::compare(r, [&ctx.measured[0], &ctx.measured[1]])
             .mean
@@ -153,6 +164,8 @@ pub fn check_tracking(
         trunk: tracked.trunk.describe().into(),
         dofs,
         against_markers,
+        filter_floor,
+        against_filtered_twice,
         plates_r_markers: plates(&base),
         plates_r_tracked: plates(&d),
         health: tracked.health.clone(),
@@ -202,6 +215,22 @@ impl TrackingCheck {
                 row(&std::array::from_fn(|c| 1.0 - m.r[c]))
             ));
             s.push_str(&format!("  {:8}{}\n", "e_R", row(&m.e_r)));
+            if let Some(f) = &self.filter_floor.mean {
+                s.push_str(&format!(
+                    "  {:8}{}\n",
+                    "floor δr",
+                    row(&std::array::from_fn(|c| 1.0 - f.r[c]))
+                ));
+                s.push_str(&format!("  {:8}{}\n", "floor e_R", row(&f.e_r)));
+            }
+            if let Some(t) = &self.against_filtered_twice.mean {
+                s.push_str(&format!(
+                    "  {:8}{}\n",
+                    "own δr",
+                    row(&std::array::from_fn(|c| 1.0 - t.r[c]))
+                ));
+                s.push_str(&format!("  {:8}{}\n", "own e_R", row(&t.e_r)));
+            }
             if let (Some(a), Some(b)) = (self.plates_r_markers, self.plates_r_tracked) {
                 s.push_str(&format!("  {:8}{}\n", "r plates", row(&a)));
                 s.push_str(&format!("  {:8}{}\n", "tracked", row(&b)));
@@ -229,5 +258,48 @@ impl TrackingCheck {
             self.simulate_frames_per_s, self.track_frames_per_s, self.dynamics_frames_per_s, self.samples
         ));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const C3D: &[u8] = include_bytes!("../../data/gait/overground_pig_fullbody.c3d");
+
+    /// Error-free placement on the bundled walk (issue 12, must-show 2): the tracked
+    /// prediction against the marker-based one filtered alike agrees to δr < .01 on Fx,
+    /// Fz and My (measured .000 .001 .000), < .02 on Mz (.012); against the reference
+    /// filtered once, most of δr is the second filter (`filter_floor`, measured within
+    /// .001 on Fx, Fz and My), and the three agreements are consistent.
+    #[test]
+    fn error_free_track_predicts_what_the_markers_do() {
+        let settings = PipelineSettings::default();
+        let set = i2s_biomech::trial::MarkerSet::builtin("plug_in_gait_full_body").unwrap();
+        let ctx = TrialContext::build(C3D, "bundled.c3d", &set, &settings, None, None).unwrap();
+        let c = check_tracking(&ctx, &settings, Configuration::Anterior, 1).unwrap();
+        let own = c.against_filtered_twice.mean.as_ref().unwrap();
+        let floor = c.filter_floor.mean.as_ref().unwrap();
+        let all = c.against_markers.mean.as_ref().unwrap();
+        println!(
+            "own r {:?}\nfloor r {:?}\nall r {:?}",
+            own.r, floor.r, all.r
+        );
+        for (k, lim) in [(0, 0.01), (2, 0.01), (4, 0.01), (5, 0.02)] {
+            assert!(
+                1.0 - own.r[k] < lim,
+                "{}: own δr {:.3}",
+                COMPONENTS[k],
+                1.0 - own.r[k]
+            );
+            assert!(
+                (1.0 - all.r[k]) - (1.0 - floor.r[k]) < lim,
+                "{}: δr {:.3} against the floor {:.3}",
+                COMPONENTS[k],
+                1.0 - all.r[k],
+                1.0 - floor.r[k]
+            );
+        }
+        assert!(!c.health.diverged);
     }
 }
