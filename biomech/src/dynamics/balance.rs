@@ -17,23 +17,36 @@
 //!    Its band reaches from those points' centroid `band` of the way to the outermost
 //!    point on either side, medio-laterally.
 //! 2. Demanded CoP: the root rows of `M q̈ + h` are the external wrench the ground must
-//!    supply (force `F`, moment `M_o` about the pelvis origin, via the pelvis' rotational
-//!    Jacobian); its CoP at the stance points' mean height is where `M_o + (o − p) × F`
-//!    has no horizontal part.
+//!    supply, computed without the mass matrix as the Newton–Euler sum over the bodies
+//!    ([`super::inverse::newton_euler_wrench`]: force `F = Σ m_i (a_i − g)`, moment `M_o`
+//!    about the pelvis origin `o`); its CoP at the stance points' mean height is where
+//!    `M_o + (o − p) × F` has no horizontal part. q, q̇, q̈ come from the interpolating
+//!    spline of the coordinates ([`TrajectorySpline`]).
 //! 3. β(t) = Σ c_j B_j(t), cubic B-splines with knots every [`KNOT_S`] s; the
-//!    medio-lateral CoP's Jacobian in c by finite differences; Gauss–Newton on the
-//!    part of the CoP outside the band (active set re-evaluated), ridge
-//!    [`RIDGE`] on c, [`ITERATIONS`] steps.
+//!    medio-lateral CoP's Jacobian in c by finite differences (step 0.01 rad); Gauss–Newton
+//!    on the part of the CoP outside the band (active set re-evaluated), ridge [`RIDGE`]
+//!    on c, [`ITERATIONS`] steps.
+//!
+//! # Cost
+//! Only the lumbar coordinates change, so per stance frame the state of the other
+//! coordinates and the wrench of the bodies the lumbar joint does not move (pelvis,
+//! legs) are computed once; a CoP evaluation then redoes the kinematics and the wrench of
+//! the trunk alone. A Jacobian column re-splines one coordinate: the spline is global, but
+//! a change of the samples inside the B-spline's support (4 knots) decays by 2 − √3 per
+//! frame outside it, and where it has vanished in floating point the state, hence the CoP,
+//! is bit for bit the unbalanced one: those frames (most of them) are skipped as exact
+//! zeros. The result is the dense finite-difference scheme's up to rounding (< 1e-13 rad
+//! on the bundled walk, lateral and sagittal), in a tenth of its time or less.
 //!
 //! Measured with `BAND=0.75 cargo run --release -p i2s-biomech --example trunk_variants
 //! [FILE]` (the row "lower upright" is the default lower-body trunk; numbers in README).
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Vector3};
 
 use super::contact::{point_states, ContactSet, ContactSettings};
-use super::inverse::{body_motion, equations_of_motion, rotational_jacobian};
+use super::inverse::{body_motion, chain_columns, newton_euler_wrench};
 use crate::model::{Model, ModelError, Result};
-use crate::numeric::spline::TrajectorySpline;
+use crate::numeric::spline::{CubicSpline, State, TrajectorySpline};
 
 /// Knot spacing of the bending correction, s.
 pub const KNOT_S: f64 = 0.1;
@@ -63,19 +76,18 @@ struct Stance {
     z: f64,
 }
 
-/// Single-support frames. `axes` = [medio-lateral, anterior] unit vectors.
+/// Single-support frames of the trajectory `sp`. `axes` = [medio-lateral, anterior]
+/// unit vectors.
 fn stance(
     model: &Model,
-    q: &[Vec<f64>],
-    rate_hz: f64,
+    sp: &TrajectorySpline,
     axes: &[Vector3<f64>; 2],
     band: f64,
     settings: &ContactSettings,
 ) -> Result<Vec<Stance>> {
     let set = ContactSet::myoleg(model, settings.points_per_foot)?;
-    let sp = TrajectorySpline::new(q, rate_hz);
     let mut out = Vec::new();
-    for k in 0..q.len() {
+    for k in 0..sp.n_frames {
         let s = sp.state(k);
         let poses = model.forward(&s.q);
         let motion = body_motion(model, &poses, &s.q, &s.qd);
@@ -103,37 +115,129 @@ fn stance(
     Ok(out)
 }
 
-/// The demanded CoP (lab) in the frames `(frame, ground height)`.
-fn demanded_cop(
-    model: &Model,
-    q: &[Vec<f64>],
+/// One frame of [`Demand`]: the state of the unbalanced trajectory and the wrench of the
+/// bodies the balanced coordinates do not move.
+struct DemandFrame {
+    frame: usize,
+    /// Ground height: the stance points' mean height.
+    z: f64,
+    state: State,
+    /// Root body origin at `state` (the moment's reference).
+    origin: Vector3<f64>,
+    /// Force and moment about `origin` the unmoved bodies need ([`newton_euler_wrench`]).
+    fixed: [Vector3<f64>; 2],
+}
+
+/// The demanded CoP at a set of frames as a function of the balanced coordinates alone:
+/// the other coordinates' q, q̇, q̈ are those of the unbalanced trajectory, so the bodies
+/// the balanced coordinates do not move (pelvis and legs for the lumbar joint) keep
+/// their part of the wrench, computed once per frame.
+struct Demand<'a> {
+    model: &'a Model,
+    /// The balanced coordinates.
+    coords: &'a [usize],
+    /// Bodies a balanced coordinate moves (its joint is in their chain).
+    moved: Vec<usize>,
+    /// `moved` and their ancestors: the bodies whose motion is needed.
+    needed: Vec<bool>,
     rate_hz: f64,
-    ss: &[(usize, f64)],
-) -> Vec<Vector3<f64>> {
-    let sp = TrajectorySpline::new(q, rate_hz);
-    ss.iter()
-        .map(|&(k, zg)| {
-            let s = sp.state(k);
-            let poses = model.forward(&s.q);
-            let e = equations_of_motion(model, &poses, &s.q, &s.qd);
-            let tau = &e.mass * DVector::from_column_slice(&s.qdd) + &e.bias;
-            let f = Vector3::new(tau[0], tau[1], tau[2]);
-            let jw = rotational_jacobian(model, &poses, 0);
-            let e3 = Matrix3::from_fn(|r, c| jw[(r, 3 + c)]);
-            let mo = e3
-                .transpose()
-                .try_inverse()
-                .map(|inv| inv * Vector3::new(tau[3], tau[4], tau[5]))
-                .unwrap_or_else(Vector3::zeros);
-            let o = poses.body[0].translation.vector;
-            let dz = o.z - zg;
-            Vector3::new(
-                o.x - (mo.y + dz * f.x) / f.z,
-                o.y - (dz * f.y - mo.x) / f.z,
-                zg,
-            )
-        })
-        .collect()
+    frames: Vec<DemandFrame>,
+}
+
+impl<'a> Demand<'a> {
+    /// At the frames `(frame, ground height)` of the trajectory `sp`.
+    fn new(
+        model: &'a Model,
+        sp: &TrajectorySpline,
+        coords: &'a [usize],
+        at: &[(usize, f64)],
+    ) -> Self {
+        let moved: Vec<usize> = (0..model.bodies.len())
+            .filter(|&b| chain_columns(model, b).iter().any(|c| coords.contains(c)))
+            .collect();
+        let mut needed = vec![false; model.bodies.len()];
+        for &b in &moved {
+            let mut a = Some(b);
+            while let Some(i) = a {
+                needed[i] = true;
+                a = model.bodies[i].parent;
+            }
+        }
+        let frames = at
+            .iter()
+            .map(|&(frame, z)| {
+                let state = sp.state(frame);
+                let poses = model.forward(&state.q);
+                let motion = model.motion(&poses, &state.q, &state.qd, &state.qdd, None);
+                let origin = poses.body[0].translation.vector;
+                let unmoved = (0..model.bodies.len()).filter(|b| !moved.contains(b));
+                let (f, m) = newton_euler_wrench(model, &poses, &motion, unmoved, &origin);
+                DemandFrame {
+                    frame,
+                    z,
+                    state,
+                    origin,
+                    fixed: [f, m],
+                }
+            })
+            .collect();
+        Demand {
+            model,
+            coords,
+            moved,
+            needed,
+            rate_hz: sp.rate_hz,
+            frames,
+        }
+    }
+
+    /// The balanced coordinates' (q, q̇, q̈) at frame `i` of the unbalanced trajectory.
+    fn unbalanced(&self, i: usize) -> Vec<[f64; 3]> {
+        let s = &self.frames[i].state;
+        self.coords
+            .iter()
+            .map(|&c| [s.q[c], s.qd[c], s.qdd[c]])
+            .collect()
+    }
+
+    /// (q, q̇, q̈) at frame `i` of the spline `sp` of one coordinate (sampled like the
+    /// trajectory: the same times as [`TrajectorySpline::state`]).
+    fn splined(&self, sp: &CubicSpline, i: usize) -> [f64; 3] {
+        let (v, d, dd) = sp.eval(self.frames[i].frame as f64 / self.rate_hz);
+        [v, d, dd]
+    }
+
+    /// The demanded CoP (lab) at frame `i` with the balanced coordinates at `values`: the
+    /// net wrench `F`, `M_o` (root rows of `M q̈ + h`, [`newton_euler_wrench`]) has no
+    /// horizontal moment about the CoP at ground height, `M_o + (o − p) × F`.
+    fn cop(&self, i: usize, values: &[[f64; 3]]) -> Vector3<f64> {
+        let fr = &self.frames[i];
+        let mut s = fr.state.clone();
+        for (&c, v) in self.coords.iter().zip(values) {
+            [s.q[c], s.qd[c], s.qdd[c]] = *v;
+        }
+        let model = self.model;
+        let poses = model.forward(&s.q);
+        let motion = model.motion(&poses, &s.q, &s.qd, &s.qdd, Some(&self.needed));
+        let o = poses.body[0].translation.vector;
+        let (fm, mm) = newton_euler_wrench(model, &poses, &motion, self.moved.iter().copied(), &o);
+        let [f0, m0] = fr.fixed;
+        let f = fm + f0;
+        let mo = mm + m0 + (fr.origin - o).cross(&f0);
+        let dz = o.z - fr.z;
+        Vector3::new(
+            o.x - (mo.y + dz * f.x) / f.z,
+            o.y - (dz * f.y - mo.x) / f.z,
+            fr.z,
+        )
+    }
+
+    /// The demanded CoP at every frame of the unbalanced trajectory.
+    fn unbalanced_cops(&self) -> Vec<Vector3<f64>> {
+        (0..self.frames.len())
+            .map(|i| self.cop(i, &self.unbalanced(i)))
+            .collect()
+    }
 }
 
 /// Cubic B-spline of unit knot spacing, centred at 0.
@@ -188,7 +292,8 @@ pub fn balance_trunk(
     );
     let prog = d.try_normalize(1e-6).unwrap_or_else(Vector3::x);
     let axes = [Vector3::z().cross(&prog), prog];
-    let ss = stance(model, q_filtered, rate_hz, &axes, band, contact)?;
+    let sp = TrajectorySpline::new(q_filtered, rate_hz);
+    let ss = stance(model, &sp, &axes, band, contact)?;
     if ss.is_empty() {
         return Ok(BalanceReport {
             frames: 0,
@@ -197,10 +302,22 @@ pub fn balance_trunk(
         });
     }
     let at: Vec<(usize, f64)> = ss.iter().map(|s| (s.frame, s.z)).collect();
+    let demand = Demand::new(model, &sp, &coords, &at);
     let na = coords.len();
     let knot = (KNOT_S * rate_hz).round().max(1.0);
     let nb = (n as f64 / knot).ceil() as usize + 3;
     let basis = |j: usize, k: usize| bspline(k as f64 / knot - (j as f64 - 1.0));
+    // The correction of balanced coordinate `ci` at frame `k`.
+    let correction = |c: &DVector<f64>, ci: usize, k: usize| -> f64 {
+        (0..nb).map(|j| c[ci * nb + j] * basis(j, k)).sum()
+    };
+    // The spline of balanced coordinate `ci` of `q_filtered` plus `add(k)` at frame k.
+    let h = 1.0 / rate_hz;
+    let q0 = &*q_filtered;
+    let spline_plus = |ci: usize, add: &dyn Fn(usize) -> f64| {
+        let y: Vec<f64> = (0..n).map(|k| q0[k][coords[ci]] + add(k)).collect();
+        CubicSpline::new(0.0, h, &y)
+    };
     // Residual: the CoP's distance outside its band, per frame and balanced axis.
     let outside = |cop: &[Vector3<f64>]| -> Vec<f64> {
         let mut r = Vec::with_capacity(cop.len() * na);
@@ -219,21 +336,26 @@ pub fn balance_trunk(
         }
         r
     };
-    let q0 = q_filtered.to_vec();
-    let cop0 = demanded_cop(model, &q0, rate_hz, &at);
+    let cop0 = demand.unbalanced_cops();
     let eps = 0.01;
     let nc = na * nb;
     let mut jac = DMatrix::zeros(ss.len() * na, nc);
-    for (ci, &coord) in coords.iter().enumerate() {
+    for ci in 0..na {
         for j in 0..nb {
-            let mut qj = q0.clone();
-            for (k, f) in qj.iter_mut().enumerate() {
-                f[coord] += eps * basis(j, k);
-            }
-            let c = demanded_cop(model, &qj, rate_hz, &at);
-            for a in 0..na {
-                for i in 0..ss.len() {
-                    jac[(a * ss.len() + i, ci * nb + j)] = (c[i] - cop0[i]).dot(&axes[a]) / eps;
+            // The interpolating spline is global, but the effect of a local change of the
+            // samples decays by 2 − √3 per frame: where it has vanished in floating point
+            // the state, hence the CoP, is bit for bit the unbalanced one (a zero entry).
+            let spj = spline_plus(ci, &|k| eps * basis(j, k));
+            for i in 0..ss.len() {
+                let mut v = demand.unbalanced(i);
+                let x = demand.splined(&spj, i);
+                if v[ci] == x {
+                    continue;
+                }
+                v[ci] = x;
+                let c = demand.cop(i, &v);
+                for a in 0..na {
+                    jac[(a * ss.len() + i, ci * nb + j)] = (c - cop0[i]).dot(&axes[a]) / eps;
                 }
             }
         }
@@ -243,7 +365,7 @@ pub fn balance_trunk(
         let mut worst: f64 = 0.0;
         for (k, f) in q.iter_mut().enumerate() {
             for (ci, &coord) in coords.iter().enumerate() {
-                let v: f64 = (0..nb).map(|j| c[ci * nb + j] * basis(j, k)).sum();
+                let v = correction(c, ci, k);
                 f[coord] += v;
                 worst = worst.max(v.abs());
             }
@@ -266,9 +388,16 @@ pub fn balance_trunk(
             break;
         };
         c += dc;
-        let mut qc = q0.clone();
-        apply(&c, &mut qc);
-        res = outside(&demanded_cop(model, &qc, rate_hz, &at));
+        let splines: Vec<CubicSpline> = (0..na)
+            .map(|ci| spline_plus(ci, &|k| correction(&c, ci, k)))
+            .collect();
+        let cop: Vec<Vector3<f64>> = (0..ss.len())
+            .map(|i| {
+                let v: Vec<[f64; 3]> = splines.iter().map(|s| demand.splined(s, i)).collect();
+                demand.cop(i, &v)
+            })
+            .collect();
+        res = outside(&cop);
     }
     let worst = apply(&c, q_filtered);
     if let Some(q) = q {
@@ -302,7 +431,9 @@ mod tests {
             q[m.coord_id(n).unwrap()] = v;
         }
         let frames = vec![q.clone(); 8];
-        let cop = demanded_cop(&m, &frames, 100.0, &[(3, 0.0), (4, 0.05)]);
+        let sp = TrajectorySpline::new(&frames, 100.0);
+        let coords = [m.coord_id("lumbar_bending").unwrap()];
+        let cop = Demand::new(&m, &sp, &coords, &[(3, 0.0), (4, 0.05)]).unbalanced_cops();
         let com = m.com(&m.forward(&q));
         for c in cop {
             assert!(

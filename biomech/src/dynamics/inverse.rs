@@ -232,6 +232,83 @@ pub fn equations_of_motion(
     EquationsOfMotion { mass, bias, motion }
 }
 
+/// Net external wrench a set of bodies needs for their motion (Newton–Euler): the force
+/// `F = Σ_i m_i (a_i − g)` and the moment about `point`
+/// `M = Σ_i (c_i − point) × m_i (a_i − g) + Θ_i α_i + ω_i × Θ_i ω_i`, over the massive
+/// bodies among `bodies`, with `a_i` the CoM acceleration and `α_i` the angular
+/// acceleration at `q̈` (`motion` from [`Model::motion`] at `q`, `q̇`, `q̈`, with
+/// `poses = model.forward(q)`; only the entries of `bodies` are read).
+///
+/// Over all bodies this is the wrench the ground must supply: a joint of the root body with
+/// world axis `u` and anchor `A` has the row `(dθ/dq) u·F` (slide) or
+/// `(dθ/dq) u·(M + (point − A) × F)` (hinge) of `M q̈ + h` ([`root_forces`]), without the
+/// mass matrix.
+pub fn newton_euler_wrench(
+    model: &Model,
+    poses: &Poses,
+    motion: &[crate::model::motion::BodyMotion],
+    bodies: impl IntoIterator<Item = usize>,
+    point: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let g = Vector3::new(0.0, 0.0, -GRAVITY);
+    let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
+    for bi in bodies {
+        let inr = &model.inertia[bi];
+        if inr.mass <= 0.0 {
+            continue;
+        }
+        let pose = &poses.body[bi];
+        let c = pose.translation.vector + pose.rotation * inr.com;
+        let rm = pose.rotation.to_rotation_matrix();
+        let iw: Matrix3<f64> = rm.matrix() * inr.inertia * rm.matrix().transpose();
+        let mo = &motion[bi];
+        let f = (mo.point_acceleration(&c) - g) * inr.mass;
+        force += f;
+        moment += (c - point).cross(&f) + iw * mo.alpha + mo.omega.cross(&(iw * mo.omega));
+    }
+    (force, moment)
+}
+
+/// The rows of `M q̈ + h` ([`equations_of_motion`]) of the coordinates the root body's
+/// joints drive, `(coordinate, generalized force)` in joint order (a coordinate driving
+/// several root joints is listed once), from the [`newton_euler_wrench`] of the bodies
+/// those joints move: `O(bodies)` instead of the `O(bodies · nq²)` mass matrix.
+pub fn root_forces(
+    model: &Model,
+    poses: &Poses,
+    q: &[f64],
+    qd: &[f64],
+    qdd: &[f64],
+) -> Vec<(usize, f64)> {
+    let motion = model.motion(poses, q, qd, qdd, None);
+    let mut out: Vec<(usize, f64)> = Vec::new();
+    let Some(root) = model.bodies.iter().position(|b| b.parent.is_none()) else {
+        return out;
+    };
+    let point = poses.body[root].translation.vector;
+    for &j in &model.bodies[root].joints {
+        let c = match &model.joints[j].drive {
+            JointDrive::Coordinate(c) => *c,
+            JointDrive::Coupled { coord, .. } => *coord,
+            JointDrive::Fixed(_) => continue,
+        };
+        // The bodies this joint moves: those with it in their chain.
+        let moved = (0..model.bodies.len()).filter(|&b| model.chain_of(b).contains(&j));
+        let (f, m) = newton_euler_wrench(model, poses, &motion, moved, &point);
+        let u = poses.joint_axis[j];
+        let row = poses.joint_dq[j]
+            * match model.joints[j].kind {
+                JointKind::Slide => u.dot(&f),
+                JointKind::Hinge => u.dot(&(m + (point - poses.joint_anchor[j]).cross(&f))),
+            };
+        match out.iter_mut().find(|(k, _)| *k == c) {
+            Some((_, v)) => *v += row,
+            None => out.push((c, row)),
+        }
+    }
+    out
+}
+
 /// Distinct coordinate columns that move `body` (sorted).
 pub fn chain_columns(model: &Model, body: usize) -> Vec<usize> {
     let mut cols: Vec<usize> = model

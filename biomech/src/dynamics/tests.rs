@@ -91,6 +91,33 @@ fn free_fall_accelerates_the_pelvis_with_gravity() {
 }
 
 #[test]
+fn root_forces_match_the_root_rows_of_the_equations_of_motion() {
+    // Newton–Euler over the bodies vs the root rows of M q̈ + h, at random postures, rates
+    // and accelerations (knees inside their range: the couplings are exercised), 1e-9
+    // relative.
+    let (m, _) = setup();
+    let mut seed = 5;
+    for _ in 0..6 {
+        let (q, qd) = random_state(&m, &mut seed);
+        let qdd: Vec<f64> = (0..m.nq()).map(|_| 20.0 * lcg(&mut seed)).collect();
+        let p = m.forward(&q);
+        let e = inverse::equations_of_motion(&m, &p, &q, &qd);
+        let tau = &e.mass * DVector::from_column_slice(&qdd) + &e.bias;
+        let rows = inverse::root_forces(&m, &p, &q, &qd, &qdd);
+        let coords: Vec<usize> = rows.iter().map(|r| r.0).collect();
+        assert_eq!(coords, vec![0, 1, 2, 3, 4, 5]);
+        let scale = (0..6).map(|k| tau[k].abs()).fold(0.0, f64::max);
+        for (k, v) in rows {
+            assert!(
+                (v - tau[k]).abs() < 1e-9 * scale,
+                "row {k}: {v} vs {} (scale {scale})",
+                tau[k]
+            );
+        }
+    }
+}
+
+#[test]
 fn bias_matches_lagrangian_finite_differences() {
     // h_i = Σ_j (Ṁ q̇)_i − ½ q̇ᵀ ∂M/∂q_i q̇ + ∂V/∂q_i, with Ṁ and ∂M/∂q_i by central
     // differences (step 1e-5): relative agreement better than 1e-6.
