@@ -49,6 +49,7 @@
 
 pub mod arms;
 pub mod balance;
+pub mod certificate;
 pub mod contact;
 pub mod inverse;
 pub mod linalg;
@@ -246,6 +247,9 @@ pub struct DynamicsResult {
     /// those it handed to Clarabel (setting `recruitment_solver`).
     pub native_solved: usize,
     pub native_fallbacks: usize,
+    /// Frames whose first program (without residuals) was proved infeasible from its root
+    /// rows and not solved ([`certificate`]).
+    pub certified_infeasible: usize,
 }
 
 /// Settings of the dynamics stage: the contact model and the recruitment.
@@ -334,6 +338,16 @@ impl<'a> FrameSolver<'a> {
             .iter()
             .map(|c| inverse::chain_columns(model, c.body))
             .collect();
+        // The certificate's scales: 1/BW on slides, 1/(BW·height) on hinges.
+        let root = pelvis_coords
+            .iter()
+            .map(|&k| match model.coords[k].kind {
+                crate::model::JointKind::Slide => (k, 1.0 / subject.body_weight()),
+                crate::model::JointKind::Hinge => {
+                    (k, 1.0 / (subject.body_weight() * subject.height_m))
+                }
+            })
+            .collect();
         Ok(FrameSolver {
             model,
             muscles,
@@ -345,7 +359,12 @@ impl<'a> FrameSolver<'a> {
             f0: muscles.f0(),
             lumbar,
             pelvis: model.body_id("pelvis")?,
-            recruiter: Recruiter::with_native(settings.recruit.solver == RecruitmentSolver::Native),
+            recruiter: {
+                let mut r =
+                    Recruiter::with_native(settings.recruit.solver == RecruitmentSolver::Native);
+                r.root = root;
+                r
+            },
             compute_reactions: false,
             arm_loads: None,
         })
@@ -362,6 +381,11 @@ impl<'a> FrameSolver<'a> {
             self.recruiter.native_solved,
             self.recruiter.native_fallbacks,
         )
+    }
+
+    /// Frames whose first program was proved infeasible without a solver ([`certificate`]).
+    pub fn certified_infeasible(&self) -> usize {
+        self.recruiter.certified_infeasible
     }
 
     /// Solve one state. `progression` is the unit x axis of the output frame.
@@ -744,6 +768,7 @@ pub fn solve_trial_with_arms(
         structure_reused: fs.structure_reused(),
         native_solved,
         native_fallbacks,
+        certified_infeasible: fs.certified_infeasible(),
         frames,
         progression: [ex.x, ex.y, ex.z],
         body_weight_n: subject.body_weight(),

@@ -153,6 +153,23 @@ pub struct RecruitSolution {
 }
 
 impl RecruitSolution {
+    /// The outcome of a program proved infeasible without solving it
+    /// ([`super::certificate`]), after `time_s` seconds.
+    pub fn certified_infeasible(time_s: f64) -> Self {
+        RecruitSolution {
+            status: SolverStatus::PrimalInfeasible,
+            iterations: 0,
+            time_s,
+            muscle_force: Vec::new(),
+            lumbar_torque: [0.0; 3],
+            contact_force: Vec::new(),
+            residual_force: Vector3::zeros(),
+            residual_moment: Vector3::zeros(),
+            objective: f64::INFINITY,
+            eom_residual: f64::INFINITY,
+        }
+    }
+
     /// Solved to full or reduced accuracy.
     pub fn ok(&self) -> bool {
         matches!(

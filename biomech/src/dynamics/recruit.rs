@@ -347,6 +347,12 @@ pub struct Recruiter {
     pub native_fallbacks: usize,
     /// Why the last native attempt failed (None after a native success).
     pub last_native_failure: Option<NativeFailure>,
+    /// With the native path: the root body's coordinates and their scales, to prove a
+    /// program without residual actuators infeasible from its root rows and skip its
+    /// solution ([`super::certificate`]); empty = never.
+    pub root: Vec<(usize, f64)>,
+    /// Programs so proved infeasible (not solved, not handed to Clarabel).
+    pub certified_infeasible: usize,
     /// Tests: Clarabel with tight tolerances ([`reference_settings`]), the reference the
     /// native solver is compared with.
     #[cfg(test)]
@@ -405,6 +411,30 @@ impl Recruiter {
     /// that does not converge) with Clarabel.
     pub fn solve(&mut self, pr: &FrameProblem) -> RecruitSolution {
         let t = Instant::now();
+        // A short search first (microseconds: most residual frames are certified here),
+        // the long one only when the native solver has failed, instead of Clarabel's
+        // certificate.
+        let certify = |me: &mut Self, iterations: usize| {
+            let ok = me.native
+                && pr.residual.is_none()
+                && !me.root.is_empty()
+                && super::certificate::root_infeasible(
+                    pr.d,
+                    pr.contacts,
+                    &me.root,
+                    pr.friction,
+                    pr.mu,
+                    pr.contact_upper_bound,
+                    iterations,
+                );
+            if ok {
+                me.certified_infeasible += 1;
+            }
+            ok
+        };
+        if certify(self, super::certificate::QUICK_ITERATIONS) {
+            return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
+        }
         if self.native {
             // The five-actuator contact model is muscle-like (0 ≤ a ≤ 1, cost a^p, a
             // fixed direction): the native solver sees its actuators as extra muscles
@@ -446,8 +476,11 @@ impl Recruiter {
                     );
                 }
                 Err(e) => {
-                    self.native_fallbacks += 1;
                     self.last_native_failure = Some(e);
+                    if certify(self, super::certificate::ITERATIONS) {
+                        return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
+                    }
+                    self.native_fallbacks += 1;
                 }
             }
         }

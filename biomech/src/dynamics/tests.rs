@@ -875,3 +875,51 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
     assert!(r_new >= 0.97, "r(Fz) {r_new:.3}");
     assert!(r_old < 0.9, "the old window should fail this: r {r_old:.3}");
 }
+
+/// The root-row infeasibility certificate changes nothing but the work: on the bundled
+/// walk, every frame's forces, activations, residuals and statuses equal those of the
+/// same solver without it, bit for bit, while it skips the solvers on most residual
+/// frames (cone and five actuators, p = 3).
+#[test]
+fn certified_frames_are_solved_exactly_as_without_the_certificate() {
+    let r = real_trial();
+    for friction in [FrictionModel::Cone, FrictionModel::Actuators] {
+        let s = crate::dynamics::DynamicsSettings::recruitment(friction, 3);
+        let spline = TrajectorySpline::new(r.q, r.rate);
+        let ex = super::progression_direction(r.model, r.q);
+        let mut with = FrameSolver::new(r.model, r.muscles, r.subject, &s).unwrap();
+        let mut without = FrameSolver::new(r.model, r.muscles, r.subject, &s).unwrap();
+        with.arm_loads = r.arms.cloned();
+        without.arm_loads = r.arms.cloned();
+        without.recruiter.root.clear();
+        let mut residual_frames = 0;
+        for i in 0..r.q.len() {
+            let st = spline.state(i);
+            let a = with.solve_state(i, 0.0, &st, &ex);
+            let b = without.solve_state(i, 0.0, &st, &ex);
+            residual_frames += usize::from(b.solver.attempts > 1);
+            // Debug strings: exact (shortest round-trip digits), and NaN (an unloaded
+            // foot's CoP) equals NaN.
+            let out = |f: &FrameResult| {
+                format!(
+                    "{:?} {:?} {:?} {:?}",
+                    f.feet, f.activation, f.residual_force_n, f.residual_moment_nm
+                )
+            };
+            assert_eq!(out(&a), out(&b), "{friction:?} frame {i}");
+            assert_eq!(
+                (a.solver.status, a.solver.first_status, a.solver.attempts),
+                (b.solver.status, b.solver.first_status, b.solver.attempts),
+                "{friction:?} frame {i}"
+            );
+        }
+        let certified = with.certified_infeasible();
+        println!("{friction:?}: {certified} of {residual_frames} residual frames certified");
+        assert_eq!(without.certified_infeasible(), 0);
+        assert!(
+            certified * 2 > residual_frames,
+            "{certified} of {residual_frames}"
+        );
+        assert!(with.native_counts().1 < without.native_counts().1);
+    }
+}
