@@ -120,5 +120,25 @@ fn main() {
             "simulate + track + dynamics (p = 3), {k} sensors: {:.0} frames/s",
             n / whole
         );
+        // Where a job's time goes (one more run, same settings).
+        let t0 = Instant::now();
+        let t = simulate_and_track(&data, &setup, &[], 1).unwrap();
+        let st = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let d = data.solve(&t.q_filtered, &ds).unwrap();
+        let dy = t1.elapsed().as_secs_f64();
+        let res: Vec<_> = d.frames.iter().filter(|f| f.solver.attempts > 1).collect();
+        let res_s: f64 = res.iter().map(|f| f.solver.time_s).sum();
+        println!(
+            "  {k} sensors, one job: simulation {:.0} ms, tracking {:.0} ms, trunk model and filter {:.0} ms, dynamics {:.0} ms ({} frames with residual actuators: {:.0} ms of solver time; {} certified infeasible, {} handed to Clarabel)",
+            t.simulate_s * 1e3,
+            t.track_s * 1e3,
+            (st - t.simulate_s - t.track_s) * 1e3,
+            dy * 1e3,
+            res.len(),
+            res_s * 1e3,
+            d.certified_infeasible,
+            d.native_fallbacks
+        );
     }
 }

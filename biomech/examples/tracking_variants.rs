@@ -1,0 +1,243 @@
+//! How one sensor's I2S error spreads through the tracked leg, under tracker variants
+//! (thesis §4.2.3; issue 12's physics must-show).
+//!
+//! `cargo run --release -p i2s-biomech --example tracking_variants [FILE.c3d] [SENSOR]
+//! [θ_seg°] [θ_lat°]` (default: the bundled walk, `shank_r`, 0°, 10°) prints, per variant
+//! and configuration, the mean change of the pelvis, right-leg and left hip/knee angles
+//! against the error-free track of the same seed, and the mean world rotation vector
+//! (x, y, z, degrees) of pelvis, femur, tibia and calcaneus. `ALL=1` adds more variants;
+//! `SERIES=1` prints the segments' errors every 8th frame with the sensors' placements;
+//! `LEVER=1` prints how fast the distal joint would move if the femur or the tibia alone
+//! were turned by 10° about its lateral axis (`Δ = R(C − I)ℓ`, and its rates: what the
+//! chain's other sensors would see of such a turn).
+use i2s_biomech::assemble::{AssembleSettings, TrialData};
+use i2s_biomech::imu::{Configuration, I2sError};
+use i2s_biomech::tracking::pipeline::{simulate_and_track, ImuSetup};
+use i2s_biomech::tracking::JointModel;
+use i2s_biomech::trial::{MarkerSet, Trial};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let path = args
+        .first()
+        .cloned()
+        .unwrap_or("data/gait/overground_pig_fullbody.c3d".into());
+    let sensor = args.get(1).cloned().unwrap_or("shank_r".into());
+    let seg: f64 = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(0.0);
+    let lat: f64 = args.get(3).and_then(|v| v.parse().ok()).unwrap_or(10.0);
+    let bytes = std::fs::read(&path).unwrap();
+    let thesis = path.contains("GaitNormal");
+    let mut s = AssembleSettings::default();
+    if thesis {
+        s.trial.plate.lowpass_hz = 12.0;
+    }
+    let (m, h) = if thesis {
+        (Some(62.0), Some(1.73))
+    } else {
+        (None, None)
+    };
+    let trial = Trial::from_c3d_bytes(&bytes, &path, &s.trial).unwrap();
+    let set = MarkerSet::auto(&trial).unwrap();
+    let data = TrialData::build(&bytes, &path, &set, &s, m, h).unwrap();
+    let model = &data.reference.model;
+    let names = [
+        "pelvis_tilt",
+        "pelvis_list",
+        "pelvis_rotation",
+        "hip_flexion_r",
+        "hip_adduction_r",
+        "hip_rotation_r",
+        "knee_angle_r",
+        "ankle_angle_r",
+        "subtalar_angle_r",
+        "hip_flexion_l",
+        "knee_angle_l",
+    ];
+    let r = &data.reference.ik.q_filtered;
+    let variant = |label: &str, f: &dyn Fn(&mut ImuSetup)| {
+        let mut out = String::new();
+        for config in [Configuration::Lateral, Configuration::Anterior] {
+            let mut setup = ImuSetup::new(config, &s.ik);
+            f(&mut setup);
+            let t0 = simulate_and_track(&data, &setup, &[], 11).unwrap();
+            let t = simulate_and_track(
+                &data,
+                &setup,
+                &[(sensor.clone(), I2sError::from_degrees(seg, lat))],
+                11,
+            )
+            .unwrap();
+            out += &format!("{label:28} {:4}", &config.name()[..4]);
+            for n in names {
+                let k = model.coord_id(n).unwrap();
+                let d: f64 = t
+                    .q_filtered
+                    .iter()
+                    .zip(&t0.q_filtered)
+                    .map(|(a, b)| a[k] - b[k])
+                    .sum::<f64>()
+                    / r.len() as f64;
+                out += &format!(" {:6.2}", d.to_degrees());
+            }
+            // Segment orientation errors (world rotation vector, deg, mean over frames).
+            for b in ["pelvis", "femur_r", "tibia_r", "calcn_r"] {
+                let id = model.body_id(b).unwrap();
+                let mut acc = nalgebra::Vector3::zeros();
+                for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
+                    let pa = model.forward(a);
+                    let pz = model.forward(z);
+                    let d = pa.body[id].rotation * pz.body[id].rotation.inverse();
+                    acc += d.scaled_axis();
+                }
+                acc /= r.len() as f64;
+                out += &format!(
+                    " | {b} {:5.1} {:5.1} {:5.1}",
+                    acc.x.to_degrees(),
+                    acc.y.to_degrees(),
+                    acc.z.to_degrees()
+                );
+            }
+            out += &format!("  div {}\n", t.health.diverged);
+        }
+        print!("{out}");
+    };
+    print!("{:33}", "variant (Δ vs error-free track)");
+    for n in names {
+        print!(" {:>6}", &n[..6.min(n.len())]);
+    }
+    println!();
+    if std::env::var("LEVER").is_ok() {
+        // Hypothesis: segment rotated by C = 10° about its body z (the lateral normal),
+        // every other segment as in the reference: the distal child moves by
+        // Δ(t) = R(t)(C − I)ℓ(t). Its rates are what the chain's sensors would see.
+        let rate = data.trial.marker_rate_hz;
+        let c = nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::z_axis(),
+            10f64.to_radians(),
+        );
+        for (seg, child) in [("femur_r", "tibia_r"), ("tibia_r", "talus_r")] {
+            let (b, ch) = (model.body_id(seg).unwrap(), model.body_id(child).unwrap());
+            let d: Vec<nalgebra::Vector3<f64>> = r
+                .iter()
+                .map(|q| {
+                    let p = model.forward(q);
+                    let rb = p.body[b].rotation;
+                    let l = rb.inverse()
+                        * (p.body[ch].translation.vector - p.body[b].translation.vector);
+                    rb * (c * l - l)
+                })
+                .collect();
+            let v: Vec<f64> = (1..d.len() - 1)
+                .map(|k| ((d[k + 1] - d[k - 1]) * rate / 2.0).norm())
+                .collect();
+            let a: Vec<f64> = (1..d.len() - 1)
+                .map(|k| ((d[k + 1] - 2.0 * d[k] + d[k - 1]) * rate * rate).norm())
+                .collect();
+            let rms = |x: &[f64]| (x.iter().map(|y| y * y).sum::<f64>() / x.len() as f64).sqrt();
+            let mx = |x: &[f64]| x.iter().cloned().fold(0.0, f64::max);
+            println!(
+                "{seg}: |Δ| {:.3} m; |Δ'| rms {:.3} max {:.3} m/s; |Δ''| rms {:.2} max {:.2} m/s²",
+                d[0].norm(),
+                rms(&v),
+                mx(&v),
+                rms(&a),
+                mx(&a)
+            );
+        }
+        return;
+    }
+    if std::env::var("SERIES").is_ok() {
+        let setup = ImuSetup::new(Configuration::Lateral, &s.ik);
+        let t0 = simulate_and_track(&data, &setup, &[], 11).unwrap();
+        let t = simulate_and_track(
+            &data,
+            &setup,
+            &[(sensor.clone(), I2sError::from_degrees(seg, lat))],
+            11,
+        )
+        .unwrap();
+        for (a, b) in t.true_placements.iter().zip(&t0.true_placements) {
+            println!(
+                "{} body {} pos {:?} vs {:?} rotΔ {:.2}°",
+                a.name,
+                model.bodies[a.body].name,
+                a.pos.as_slice(),
+                b.pos.as_slice(),
+                a.rot.angle_to(&b.rot).to_degrees()
+            );
+        }
+        let ids: Vec<usize> = ["femur_r", "tibia_r", "calcn_r"]
+            .iter()
+            .map(|b| model.body_id(b).unwrap())
+            .collect();
+        let cz = model.body_id("calcn_r").unwrap();
+        for k in (0..r.len()).step_by(8) {
+            let pa = model.forward(&t.q_filtered[k]);
+            let pz = model.forward(&t0.q_filtered[k]);
+            let pr = model.forward(&r[k]);
+            print!("{k:4} calcn z {:.3}", pr.body[cz].translation.z);
+            for &id in &ids {
+                let d = (pa.body[id].rotation * pz.body[id].rotation.inverse()).scaled_axis();
+                print!(" | {:5.1} {:5.1}", d.x.to_degrees(), d.y.to_degrees());
+            }
+            println!();
+        }
+        return;
+    }
+    variant("defaults", &|_| {});
+    variant("no contact rows", &|s| {
+        s.tracker.contact_velocity_sd = 1e3;
+        s.tracker.contact_height_sd = 1e3;
+        s.tracker.floor = false;
+    });
+    variant("no range limits", &|s| {
+        s.tracker.range_limits = false;
+    });
+    variant("acc 1.0", &|s| {
+        s.tracker.acc_sd = 1.0;
+    });
+    variant("heading 1.0", &|s| {
+        s.tracker.heading_sd = 1.0;
+    });
+    variant("gyro 0.02", &|s| {
+        s.tracker.gyro_sd = 0.02;
+    });
+    variant("1 pass", &|s| {
+        s.tracker.passes = 1;
+    });
+    variant("no smoother", &|s| {
+        s.tracker.smoother = false;
+        s.tracker.passes = 1;
+    });
+    variant("3 contact points", &|s| {
+        s.tracker.contact_points = i2s_biomech::tracking::ContactPoints::HeelAndMetatarsals;
+    });
+    if std::env::var("ALL").is_err() {
+        return;
+    }
+    variant("contact loose .2/.05", &|s| {
+        s.tracker.contact_velocity_sd = 0.2;
+        s.tracker.contact_height_sd = 0.05;
+    });
+    variant("acc 0.05", &|s| {
+        s.tracker.acc_sd = 0.05;
+    });
+    variant("gyro .005 acc .05 hd .02", &|s| {
+        s.tracker.acc_sd = 0.05;
+        s.tracker.gyro_sd = 0.005;
+        s.tracker.heading_sd = 0.02;
+    });
+    variant("rigid", &|s| {
+        s.tracker.joints = JointModel::Rigid;
+    });
+    variant("no project", &|s| {
+        s.tracker.project = false;
+    });
+    variant("unconstrained", &|s| {
+        s.tracker.joints = JointModel::Unconstrained;
+    });
+}
+
+/// Per-frame sagittal (y) and frontal (x) world-rotation errors, every 8th frame.
+#[allow(dead_code)]
+pub fn series() {}
