@@ -76,8 +76,11 @@ fn error_free_track_is_within_one_degree() {
 ///   knee hinge cannot take): knee flexion moves < 3°; its frontal-plane effect (hip
 ///   adduction, subtalar angle) stays below the lateral case's sagittal effect.
 /// - θ_lat on a *lateral* sensor (about the lateral normal, nearly the knee and ankle
-///   axes): the error passes into the leg's sagittal angles, mostly at the ankle with
-///   MyoLeg's coupled knee (see the module doc of [`super`]): |Δknee| + |Δankle| ≥ 8°.
+///   axes): the error passes into the leg's sagittal angles, |Δknee| + |Δankle| ≥ 8°,
+///   mostly at the ankle: the tibia follows its sensor by a quarter, because on the one
+///   chain its turn would move the ankle in a way the foot's accelerometer sees (the
+///   thesis' per-sensor Quattracker put the whole 10° into the knee; README, example
+///   `tracking_variants`).
 /// - θ_seg on either sensor: knee flexion moves < 2°.
 #[test]
 fn shank_errors_reach_the_kinematics_as_the_thesis_found() {
