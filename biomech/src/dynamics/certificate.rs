@@ -29,6 +29,7 @@
 use nalgebra::{DVector, Vector3};
 
 use super::program::{ContactInput, FrictionModel};
+use super::recruit::actuator_direction;
 
 /// Least certified distance of the demanded root wrench from the achievable ones, in
 /// body weights (forces) and body weight × height (moments).
@@ -61,8 +62,8 @@ fn maximiser(w: &Vector3<f64>, friction: FrictionModel, mu: f64) -> Vector3<f64>
                 Vector3::new(mu * sign(w.x), mu * sign(w.y), 1.0)
             }
         }
-        FrictionModel::Actuators => actuator_directions(mu)
-            .iter()
+        FrictionModel::Actuators => (0..5)
+            .map(|k| actuator_direction(k, mu))
             .filter(|d| w.dot(d) > 0.0)
             .sum(),
     }
@@ -76,17 +77,6 @@ fn sign(x: f64) -> f64 {
     } else {
         0.0
     }
-}
-
-/// `d_0 = ẑ`, `d_{1,2} = ẑ ± μ x̂`, `d_{3,4} = ẑ ± μ ŷ` ([`super::recruit`]).
-fn actuator_directions(mu: f64) -> [Vector3<f64>; 5] {
-    [
-        Vector3::z(),
-        Vector3::new(mu, 0.0, 1.0),
-        Vector3::new(-mu, 0.0, 1.0),
-        Vector3::new(0.0, mu, 1.0),
-        Vector3::new(0.0, -mu, 1.0),
-    ]
 }
 
 /// Whether the root rows `d_r = d[root]` provably cannot be produced by the contacts
@@ -106,79 +96,56 @@ pub fn root_infeasible(
     }
     let nr = root.len();
     let dr: Vec<f64> = root.iter().map(|&(k, _)| d[k]).collect();
-    let scale: &[f64] = &root.iter().map(|&(_, s)| s).collect::<Vec<f64>>();
-    // N_c J_c[:, root] per point, 3 × nr row-major.
-    let jr: Vec<Vec<[f64; 3]>> = contacts
+    // N_c J_c[:, k] per point and root coordinate, point-major.
+    let cols: Vec<Vector3<f64>> = contacts
         .iter()
-        .map(|c| {
+        .flat_map(|c| {
             root.iter()
-                .map(|&(k, _)| {
-                    [
-                        c.strength * c.jacobian[(0, k)],
-                        c.strength * c.jacobian[(1, k)],
-                        c.strength * c.jacobian[(2, k)],
-                    ]
-                })
-                .collect()
+                .map(move |&(k, _)| c.jacobian.column(k) * c.strength)
         })
         .collect();
-    // The image of the maximisers at y, and g(y).
-    let oracle = |y: &[f64]| -> (Vec<f64>, f64) {
-        let mut v = vec![0.0; nr];
-        for j in &jr {
-            let w = j.iter().zip(y).fold(Vector3::zeros(), |acc, (col, yk)| {
-                acc + Vector3::new(col[0], col[1], col[2]) * *yk
-            });
-            let m = maximiser(&w, friction, mu);
-            for (vk, col) in v.iter_mut().zip(j) {
-                *vk += col[0] * m.x + col[1] * m.y + col[2] * m.z;
-            }
-        }
-        let g = y
-            .iter()
-            .zip(&dr)
-            .zip(&v)
-            .map(|((y, d), v)| y * (d - v))
-            .sum();
-        (v, g)
-    };
-    let mut u = vec![0.0; nr];
+    let (mut u, mut v, mut y) = (vec![0.0; nr], vec![0.0; nr], vec![0.0; nr]);
     for _ in 0..iterations {
-        let r: Vec<f64> = dr.iter().zip(&u).map(|(d, u)| d - u).collect();
-        let phi = 0.5
-            * r.iter()
-                .zip(scale)
-                .map(|(r, s)| (s * r).powi(2))
-                .sum::<f64>();
+        // y = S²(d_r − u); stop when d_r is within the margin of u (not certifiable).
+        let mut phi = 0.0;
+        for k in 0..nr {
+            let (r, s) = (dr[k] - u[k], root[k].1);
+            phi += 0.5 * (s * r).powi(2);
+            y[k] = s * s * r;
+        }
         if phi <= 0.5 * MARGIN * MARGIN {
             return false;
         }
-        let y: Vec<f64> = r.iter().zip(scale).map(|(r, s)| s * s * r).collect();
-        let (v, g) = oracle(&y);
-        let ny = y
-            .iter()
-            .zip(scale)
-            .map(|(y, s)| (y / s).powi(2))
+        // The oracle: v = the image of the points' maximisers at y; g(y) = yᵀ(d_r − v).
+        v.iter_mut().for_each(|x| *x = 0.0);
+        for point in cols.chunks(nr) {
+            let w: Vector3<f64> = point.iter().zip(&y).map(|(c, yk)| c * *yk).sum();
+            let m = maximiser(&w, friction, mu);
+            for (vk, c) in v.iter_mut().zip(point) {
+                *vk += c.dot(&m);
+            }
+        }
+        let g: f64 = (0..nr).map(|k| y[k] * (dr[k] - v[k])).sum();
+        let ny = (0..nr)
+            .map(|k| (y[k] / root[k].1).powi(2))
             .sum::<f64>()
             .sqrt();
         if g > MARGIN * ny {
             return true;
         }
-        // Exact line search of ½‖S(d − u − γ(v − u))‖² on γ ∈ [0, 1].
-        let step: Vec<f64> = v.iter().zip(&u).map(|(v, u)| v - u).collect();
-        let num: f64 = r
-            .iter()
-            .zip(&step)
-            .zip(scale)
-            .map(|((r, e), s)| s * s * r * e)
-            .sum();
-        let den: f64 = step.iter().zip(scale).map(|(e, s)| (s * e).powi(2)).sum();
+        // Exact line search of ½‖S(d_r − u − γ(v − u))‖² on γ ∈ [0, 1].
+        let (mut num, mut den) = (0.0, 0.0);
+        for k in 0..nr {
+            let (e, s) = (v[k] - u[k], root[k].1);
+            num += y[k] * e;
+            den += (s * e).powi(2);
+        }
         if den <= 0.0 || num <= 0.0 {
             return false;
         }
         let gamma = (num / den).min(1.0);
-        for (uk, e) in u.iter_mut().zip(&step) {
-            *uk += gamma * e;
+        for k in 0..nr {
+            u[k] += gamma * (v[k] - u[k]);
         }
     }
     false
@@ -319,7 +286,7 @@ mod tests {
                             Vector3::new(t * sign(ang.cos()), t * sign(ang.sin()), n)
                         }
                         FrictionModel::Actuators => {
-                            actuator_directions(mu).iter().map(|d| d * rnd()).sum()
+                            (0..5).map(|k| actuator_direction(k, mu) * rnd()).sum()
                         }
                     };
                     let f = v * c.strength;

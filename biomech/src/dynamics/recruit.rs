@@ -119,7 +119,7 @@ fn per_contact(friction: FrictionModel) -> usize {
 
 /// Direction of actuator `k` of the five-actuator model in (t_x, t_y, n) world components
 /// (x, y, z): the normal, then `n̂ ± μ t̂_x`, `n̂ ± μ t̂_y`.
-fn actuator_direction(k: usize, mu: f64) -> Vector3<f64> {
+pub(super) fn actuator_direction(k: usize, mu: f64) -> Vector3<f64> {
     match k {
         0 => Vector3::new(0.0, 0.0, 1.0),
         1 => Vector3::new(mu, 0.0, 1.0),
