@@ -54,19 +54,19 @@ fn main() {
         "knee_angle_l",
     ];
     let r = &data.reference.ik.q_filtered;
+    // The error-free and the perturbed track of one setup, same seed.
+    let tracks = |setup: &ImuSetup| {
+        let track =
+            |errs: &[(String, I2sError)]| simulate_and_track(&data, setup, errs, 11).unwrap();
+        let err = I2sError::from_degrees(seg, lat);
+        (track(&[]), track(&[(sensor.clone(), err)]))
+    };
     let variant = |label: &str, f: &dyn Fn(&mut ImuSetup)| {
         let mut out = String::new();
         for config in [Configuration::Lateral, Configuration::Anterior] {
             let mut setup = ImuSetup::new(config, &s.ik);
             f(&mut setup);
-            let t0 = simulate_and_track(&data, &setup, &[], 11).unwrap();
-            let t = simulate_and_track(
-                &data,
-                &setup,
-                &[(sensor.clone(), I2sError::from_degrees(seg, lat))],
-                11,
-            )
-            .unwrap();
+            let (t0, t) = tracks(&setup);
             out += &format!("{label:28} {:4}", &config.name()[..4]);
             for n in names {
                 let k = model.coord_id(n).unwrap();
@@ -148,14 +148,7 @@ fn main() {
     }
     if std::env::var("SERIES").is_ok() {
         let setup = ImuSetup::new(Configuration::Lateral, &s.ik);
-        let t0 = simulate_and_track(&data, &setup, &[], 11).unwrap();
-        let t = simulate_and_track(
-            &data,
-            &setup,
-            &[(sensor.clone(), I2sError::from_degrees(seg, lat))],
-            11,
-        )
-        .unwrap();
+        let (t0, t) = tracks(&setup);
         for (a, b) in t.true_placements.iter().zip(&t0.true_placements) {
             println!(
                 "{} body {} pos {:?} vs {:?} rotΔ {:.2}°",

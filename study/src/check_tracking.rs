@@ -215,21 +215,15 @@ impl TrackingCheck {
                 row(&std::array::from_fn(|c| 1.0 - m.r[c]))
             ));
             s.push_str(&format!("  {:8}{}\n", "e_R", row(&m.e_r)));
-            if let Some(f) = &self.filter_floor.mean {
-                s.push_str(&format!(
-                    "  {:8}{}\n",
-                    "floor δr",
-                    row(&std::array::from_fn(|c| 1.0 - f.r[c]))
-                ));
-                s.push_str(&format!("  {:8}{}\n", "floor e_R", row(&f.e_r)));
-            }
-            if let Some(t) = &self.against_filtered_twice.mean {
-                s.push_str(&format!(
-                    "  {:8}{}\n",
-                    "own δr",
-                    row(&std::array::from_fn(|c| 1.0 - t.r[c]))
-                ));
-                s.push_str(&format!("  {:8}{}\n", "own e_R", row(&t.e_r)));
+            for (label, agreement) in [
+                ("floor", &self.filter_floor),
+                ("own", &self.against_filtered_twice),
+            ] {
+                if let Some(a) = &agreement.mean {
+                    let dr = std::array::from_fn(|c| 1.0 - a.r[c]);
+                    s.push_str(&format!("  {:8}{}\n", format!("{label} δr"), row(&dr)));
+                    s.push_str(&format!("  {:8}{}\n", format!("{label} e_R"), row(&a.e_r)));
+                }
             }
             if let (Some(a), Some(b)) = (self.plates_r_markers, self.plates_r_tracked) {
                 s.push_str(&format!("  {:8}{}\n", "r plates", row(&a)));
