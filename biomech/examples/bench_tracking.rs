@@ -60,17 +60,26 @@ fn main() {
         "reference: dynamics alone (p = 3): {:.0} frames/s",
         n / dyn_s
     );
+    let knee = ImuSetup::new(Configuration::Anterior, &s.ik)
+        .tracker
+        .knee_position_sd_m;
     let joints = [
-        ("soft", JointModel::Soft { sd_rad: 0.02 }),
-        ("rigid", JointModel::Rigid),
-        ("unconstrained", JointModel::Unconstrained),
+        ("soft", JointModel::Soft { sd_rad: 0.02 }, knee),
+        (
+            "soft, knee positions exact,",
+            JointModel::Soft { sd_rad: 0.02 },
+            None,
+        ),
+        ("rigid", JointModel::Rigid, knee),
+        ("unconstrained", JointModel::Unconstrained, knee),
     ];
     for trunk in [false, true] {
-        for (jn, jm) in joints {
+        for (jn, jm, kp) in joints {
             for smoother in [false, true] {
                 let mut setup = ImuSetup::new(Configuration::Anterior, &s.ik);
                 setup.trunk_sensor = trunk;
                 setup.tracker.joints = jm;
+                setup.tracker.knee_position_sd_m = kp;
                 setup.tracker.smoother = smoother;
                 let mut sensors = 0;
                 let (mut tr, mut sim) = (f64::INFINITY, f64::INFINITY);
@@ -101,8 +110,19 @@ fn main() {
             d.native_solved, d.native_fallbacks, d.frames_with_residuals, r.native_solved, r.native_fallbacks, r.frames_with_residuals
         );
     }
-    // The whole job: simulate + track (defaults: soft joints, smoother) + dynamics.
+    // The whole job: simulate + track (defaults: soft joints, smoother) + dynamics; and,
+    // as a same-run reference, with the knee positions exact (the tracker before
+    // `knee_position_sd_m`).
     for trunk in [false, true] {
+        let mut exact = ImuSetup::new(Configuration::Anterior, &s.ik);
+        exact.trunk_sensor = trunk;
+        exact.tracker.knee_position_sd_m = None;
+        let whole_exact = best(&|| {
+            let t0 = Instant::now();
+            let t = simulate_and_track(&data, &exact, &[], 1).unwrap();
+            data.solve(&t.q_filtered, &ds).unwrap();
+            t0.elapsed().as_secs_f64()
+        });
         let mut setup = ImuSetup::new(Configuration::Anterior, &s.ik);
         setup.trunk_sensor = trunk;
         let whole = best(&|| {
@@ -117,8 +137,9 @@ fn main() {
             7
         };
         println!(
-            "simulate + track + dynamics (p = 3), {k} sensors: {:.0} frames/s",
-            n / whole
+            "simulate + track + dynamics (p = 3), {k} sensors: {:.0} frames/s (knee positions exact: {:.0})",
+            n / whole,
+            n / whole_exact
         );
         // Where a job's time goes (one more run, same settings).
         let t0 = Instant::now();

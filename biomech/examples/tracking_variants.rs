@@ -177,7 +177,19 @@ fn main() {
         }
         return;
     }
+    if let Ok(v) = std::env::var("KNEE_SD") {
+        for sd in v.split(',') {
+            let sd: f64 = sd.parse().unwrap();
+            variant(&format!("knee position sd {sd}"), &|s| {
+                s.tracker.knee_position_sd_m = Some(sd);
+            });
+        }
+        return;
+    }
     variant("defaults", &|_| {});
+    variant("knee positions exact", &|s| {
+        s.tracker.knee_position_sd_m = None;
+    });
     variant("no contact rows", &|s| {
         s.tracker.contact_velocity_sd = 1e3;
         s.tracker.contact_height_sd = 1e3;

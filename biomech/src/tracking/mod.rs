@@ -25,6 +25,30 @@
 //! contralateral hip; soft joints keep knee flexion within 3° (tests in `tests.rs`).
 //! `unconstrained` leaves the extra DoFs free (thesis §4.2.4).
 //!
+//! **Soft knee positions** (`knee_position_sd_m`, default 0.01 m): the thesis' segment
+//! connection constraint (eq. 2.31) is a virtual measurement *with noise*, so in its
+//! Quattracker a segment could part from its neighbour by a little. Here each knee gets
+//! two slides in the sagittal plane of the femur (the tibia's rest frame's x and y, at
+//! the knee centre, acting before the knee's own joints), each measured as 0 with that
+//! standard deviation. Without them a lateral shank sensor's θ_lat (about its surface
+//! normal, nearly the knee axis) could not stay in the shank: in stance the tibia turns
+//! about the planted foot, so its turn moves the knee by ≈ 6 cm, and with it femur and
+//! pelvis, whose correct sensors see that motion. The tibia then followed its sensor by
+//! only 2.6° of 10°, and the rest went into femur and foot (knee −4.6°, ankle −8.4°).
+//! Measured on the bundled walk (`tracking_variants` example, 10° θ_lat, lateral):
+//!
+//! | knee slides | knee Δ | ankle Δ | tibia turn | error-free own δr Fy / Mx | whole job, 7 sensors |
+//! |---|---|---|---|---|---|
+//! | none (exact) | −4.6° | −8.4° | 2.6° | .037 / .067 | 580 frames/s |
+//! | x, y, z, sd 0.01 m | −9.2° | −6.4° | 9.1° | .040 / .071 | 522 |
+//! | x, y, sd 0.01 m (default) | −9.3° | −6.5° | | | |
+//! | the same slides at the ankle instead | −4.6° | −10.7° | 2.7° | | |
+//!
+//! Slides at the ankle do not help (the foot is the planted end), and sd 0.03 or 0.1 m
+//! gives the same split with a looser knee. The output is projected onto the model's
+//! rigid knee like the extra hinges (`project`), where the fit weighs the 1–6 cm gap
+//! against the segments' orientations.
+//!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
 //! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
 //! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
@@ -175,6 +199,11 @@ pub struct TrackerSettings {
     /// Soft or unconstrained joints: fit the model's own joints to the tracked segment
     /// poses ([`project`]) instead of dropping the extra DoFs.
     pub project: bool,
+    /// Soft knee *positions* (the thesis' connection constraint, eq. 2.31, as a virtual
+    /// measurement with noise): with soft joints every knee also gets three slides, each
+    /// measured as 0 with this standard deviation, m (module doc). `None`: the tibia
+    /// hangs exactly on the femur.
+    pub knee_position_sd_m: Option<f64>,
 }
 
 /// How the knees and ankles constrain the track.
@@ -221,6 +250,7 @@ impl Default for TrackerSettings {
             range_limits: true,
             project: true,
             floor: true,
+            knee_position_sd_m: Some(0.01),
         }
     }
 }
@@ -250,6 +280,15 @@ impl TrackerSettings {
                 self.ground_height_m,
                 "must be finite",
             ));
+        }
+        if let Some(sd) = self.knee_position_sd_m {
+            if !(sd.is_finite() && sd > 0.0) {
+                return Err(Error::setting(
+                    "tracker.knee_position_sd_m",
+                    sd,
+                    "must be a positive number of metres (or absent)",
+                ));
+            }
         }
         if let JointModel::Soft { sd_rad } = self.joints {
             if !(sd_rad.is_finite() && sd_rad > 0.0) {
@@ -899,7 +938,9 @@ pub fn track(
         )));
     }
     if settings.joints != JointModel::Rigid {
-        let (tm, added) = with_extra_dofs(model)?;
+        let slides = matches!(settings.joints, JointModel::Soft { .. })
+            && settings.knee_position_sd_m.is_some();
+        let (tm, added) = with_extra_dofs(model, slides)?;
         let mut locked = locked.to_vec();
         let mut fixed = fixed.to_vec();
         locked.resize(tm.nq(), false);
@@ -979,7 +1020,7 @@ fn track_passes(problem: &Problem, settings: &TrackerSettings) -> Result<Track> 
 /// the ankle and subtalar axes, all at the joint centre and applied before the joint's own
 /// hinges. Their coordinates follow the model's (whose indices do not change); returned
 /// with the model.
-pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
+pub fn with_extra_dofs(model: &Model, slides: bool) -> Result<(Model, Vec<usize>)> {
     use crate::model::{Coordinate, Joint};
     let id = |m: &Model, n: &str| m.body_id(n).map_err(|e| Error::Input(e.to_string()));
     let mut m = model.clone();
@@ -1010,29 +1051,46 @@ pub fn with_extra_dofs(model: &Model) -> Result<(Model, Vec<usize>)> {
             .cross(&sub)
             .try_normalize(1e-6)
             .ok_or_else(|| Error::Input("tracking: ankle and subtalar axes are parallel".into()))?;
-        let extra = [
-            (tibia, format!("knee_adduction_{s}"), Vector3::x()),
-            (tibia, format!("knee_rotation_{s}"), Vector3::y()),
-            (talus, format!("ankle_third_{s}"), normal),
+        let mut extra = vec![
+            (
+                tibia,
+                format!("knee_adduction_{s}"),
+                Vector3::x(),
+                JointKind::Hinge,
+            ),
+            (
+                tibia,
+                format!("knee_rotation_{s}"),
+                Vector3::y(),
+                JointKind::Hinge,
+            ),
+            (talus, format!("ankle_third_{s}"), normal, JointKind::Hinge),
         ];
-        for (body, name, axis) in extra {
+        if slides {
+            for (axis, a) in [(Vector3::x(), "x"), (Vector3::y(), "y")] {
+                extra.push((tibia, format!("knee_slide_{a}_{s}"), axis, JointKind::Slide));
+            }
+        }
+        for (body, name, axis, kind) in extra {
             let c = m.coords.len();
             let j = m.joints.len();
+            let range = if kind == JointKind::Slide { 0.1 } else { 0.5 };
             m.joints.push(Joint {
                 name: name.clone(),
                 body,
-                kind: JointKind::Hinge,
+                kind,
                 axis,
                 pos: Vector3::zeros(),
-                range: Some((-0.5, 0.5)),
+                range: Some((-range, range)),
                 drive: JointDrive::Coordinate(c),
             });
             m.coords.push(Coordinate {
                 name,
                 joint: j,
-                kind: JointKind::Hinge,
-                range: (-0.5, 0.5),
+                kind,
+                range: (-range, range),
             });
+            // The slides come last, so they act first: in the parent's frame at the joint.
             m.bodies[body].joints.insert(0, j);
             added.push(c);
         }
@@ -1212,7 +1270,16 @@ fn track_on(
                 .collect();
             cols.sort_unstable();
             let h = DMatrix::identity(cols.len(), cols.len());
-            let var = vec![sd_rad.powi(2); cols.len()];
+            let var: Vec<f64> = cols
+                .iter()
+                .map(|&i| {
+                    if model.coords[idx[i]].kind == JointKind::Slide {
+                        settings.knee_position_sd_m.unwrap_or(sd_rad).powi(2)
+                    } else {
+                        sd_rad.powi(2)
+                    }
+                })
+                .collect();
             Some((h, cols, var))
         }
         _ => None,

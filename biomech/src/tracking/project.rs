@@ -181,7 +181,7 @@ mod tests {
     #[test]
     fn the_fit_is_exact_without_deviations_and_spreads_one() {
         let rigid = &bundled().reference.model;
-        let (ext, added) = with_extra_dofs(rigid).unwrap();
+        let (ext, added) = with_extra_dofs(rigid, false).unwrap();
         let nq = rigid.nq();
         // A tracked sample is within the ranges (the tracker clamps to them).
         let (lo, hi) = rigid.bounds();

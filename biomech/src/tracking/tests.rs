@@ -76,11 +76,11 @@ fn error_free_track_is_within_one_degree() {
 ///   knee hinge cannot take): knee flexion moves < 3°; its frontal-plane effect (hip
 ///   adduction, subtalar angle) stays below the lateral case's sagittal effect.
 /// - θ_lat on a *lateral* sensor (about the lateral normal, nearly the knee and ankle
-///   axes): the error passes into the leg's sagittal angles, |Δknee| + |Δankle| ≥ 8°,
-///   mostly at the ankle: the tibia follows its sensor by a quarter, because on the one
-///   chain its turn would move the ankle in a way the foot's accelerometer sees (the
-///   thesis' per-sensor Quattracker put the whole 10° into the knee; README, example
-///   `tracking_variants`).
+///   axes): the hinge cannot absorb it, knee flexion moves by 10 ± 2°. This needs the
+///   soft knee position (`knee_position_sd_m`): with the tibia hung exactly on the femur
+///   the tibia followed its sensor by a quarter (knee −4.6°, ankle −8.4°), because its
+///   turn about the planted foot would move the knee, and with it femur and pelvis,
+///   whose sensors see that (module doc, example `tracking_variants`).
 /// - θ_seg on either sensor: knee flexion moves < 2°.
 #[test]
 fn shank_errors_reach_the_kinematics_as_the_thesis_found() {
@@ -102,10 +102,10 @@ fn shank_errors_reach_the_kinematics_as_the_thesis_found() {
     );
     assert!(ak.abs() < 3.0, "anterior θ_lat: knee {ak:.2}°");
     assert!(
-        lk.abs() + la.abs() >= 8.0,
+        (lk.abs() - 10.0).abs() <= 2.0,
         "lateral θ_lat: knee {lk:.2}°, ankle {la:.2}°"
     );
-    assert!(aa.abs().max(as_.abs()) < lk.abs() + la.abs());
+    assert!(aa.abs().max(as_.abs()) < lk.abs());
     for config in [Configuration::Anterior, Configuration::Lateral] {
         let t = run(config, &[("shank_r", seg)], 11);
         let k = mean_offset(&t, "knee_angle_r");
@@ -236,7 +236,7 @@ fn measurement_model_is_exact_at_the_truth() {
 #[test]
 fn analytic_sensor_rows_match_forward_differences() {
     let data = bundled();
-    let (model, extra) = with_extra_dofs(&data.reference.model).unwrap();
+    let (model, extra) = with_extra_dofs(&data.reference.model, false).unwrap();
     let rate = data.trial.marker_rate_hz;
     let ms = imu::mounts(&model, Configuration::Lateral, true).unwrap();
     let pl: Vec<Placement> = ms
