@@ -178,10 +178,11 @@ fn main() {
         return;
     }
     if let Ok(v) = std::env::var("KNEE_SD") {
+        // `KNEE_SD=none,0.01,0.03`: `none` = the knee positions exact.
         for sd in v.split(',') {
-            let sd: f64 = sd.parse().unwrap();
-            variant(&format!("knee position sd {sd}"), &|s| {
-                s.tracker.knee_position_sd_m = Some(sd);
+            let sd: Option<f64> = sd.parse().ok();
+            variant(&format!("knee position sd {sd:?}"), &|s| {
+                s.tracker.knee_position_sd_m = sd;
             });
         }
         return;

@@ -250,7 +250,7 @@ impl Default for TrackerSettings {
             range_limits: true,
             project: true,
             floor: true,
-            knee_position_sd_m: Some(0.01),
+            knee_position_sd_m: Some(0.002),
         }
     }
 }
@@ -1067,9 +1067,12 @@ pub fn with_extra_dofs(model: &Model, slides: bool) -> Result<(Model, Vec<usize>
             (talus, format!("ankle_third_{s}"), normal, JointKind::Hinge),
         ];
         if slides {
-            for (axis, a) in [(Vector3::x(), "x"), (Vector3::y(), "y")] {
-                extra.push((tibia, format!("knee_slide_{a}_{s}"), axis, JointKind::Slide));
-            }
+            extra.push((
+                tibia,
+                format!("knee_length_{s}"),
+                Vector3::y(),
+                JointKind::Slide,
+            ));
         }
         for (body, name, axis, kind) in extra {
             let c = m.coords.len();
