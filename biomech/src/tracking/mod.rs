@@ -25,29 +25,36 @@
 //! contralateral hip; soft joints keep knee flexion within 3° (tests in `tests.rs`).
 //! `unconstrained` leaves the extra DoFs free (thesis §4.2.4).
 //!
-//! **Soft knee positions** (`knee_position_sd_m`, default 0.01 m): the thesis' segment
+//! **Soft knee positions** (`knee_position_sd_m`, default 0.002 m): the thesis' segment
 //! connection constraint (eq. 2.31) is a virtual measurement *with noise*, so in its
-//! Quattracker a segment could part from its neighbour by a little. Here each knee gets
-//! two slides in the sagittal plane of the femur (the tibia's rest frame's x and y, at
-//! the knee centre, acting before the knee's own joints), each measured as 0 with that
-//! standard deviation. Without them a lateral shank sensor's θ_lat (about its surface
-//! normal, nearly the knee axis) could not stay in the shank: in stance the tibia turns
-//! about the planted foot, so its turn moves the knee by ≈ 6 cm, and with it femur and
-//! pelvis, whose correct sensors see that motion. The tibia then followed its sensor by
-//! only 2.6° of 10°, and the rest went into femur and foot (knee −4.6°, ankle −8.4°).
-//! Measured on the bundled walk (`tracking_variants` example, 10° θ_lat, lateral):
+//! Quattracker a segment could part from its neighbour a little. Here each knee gets one
+//! slide along the tibia's long axis (its rest frame's y, at the knee centre, acting
+//! before the knee's own joints), measured as 0 with that standard deviation. Without it
+//! a lateral shank sensor's θ_lat (about its surface normal, nearly the knee axis) could
+//! not stay in the shank: in stance the tibia turns about the planted foot, so its turn
+//! changes the knee's height over the stance, and with it the pelvis', whose correct
+//! sensor sees that; the tibia then followed its sensor by a quarter and the rest went
+//! into femur and foot. Measured with the `tracking_variants` example (`KNEE_SD=none,…`;
+//! seed 11, 10° on the right shank sensor, mean change of knee flexion against the
+//! error-free track; the thesis' walks with their subject):
 //!
-//! | knee slides | knee Δ | ankle Δ | tibia turn | error-free own δr Fy / Mx | whole job, 7 sensors |
-//! |---|---|---|---|---|---|
-//! | none (exact) | −4.6° | −8.4° | 2.6° | .037 / .067 | 580 frames/s |
-//! | x, y, z, sd 0.01 m | −9.2° | −6.4° | 9.1° | .040 / .071 | 522 |
-//! | x, y, sd 0.01 m (default) | −9.3° | −6.5° | | | |
-//! | the same slides at the ankle instead | −4.6° | −10.7° | 2.7° | | |
+//! | walk | lateral θ_lat: knee, ankle | anterior θ_lat: knee | θ_seg: knee (lat / ant) |
+//! |---|---|---|---|
+//! | bundled, knee exact | −4.55°, −8.37° | 0.25° | |
+//! | bundled, 2 mm (default) | −8.03°, −7.31° | 0.99° | −0.83° / −0.63° |
+//! | thesis walk 1, exact → 2 mm | −5.26 → −6.43°, −9.75 → −9.32° | 1.34 → 2.62° | 0.49° / 0.50° |
+//! | thesis walk 2, exact → 2 mm | −5.42 → −6.59°, −9.35 → −9.03° | 1.83 → 2.94° | 0.98° / 0.95° |
+//! | thesis walk 3, exact → 2 mm | −6.03 → −8.42°, −8.89 → −8.20° | 2.01 → 2.98° | 0.84° / 0.82° |
 //!
-//! Slides at the ankle do not help (the foot is the planted end), and sd 0.03 or 0.1 m
-//! gives the same split with a looser knee. The output is projected onto the model's
-//! rigid knee like the extra hinges (`project`), where the fit weighs the 1–6 cm gap
-//! against the segments' orientations.
+//! Looser slack moves both: 1 cm gives −8.80° (bundled) and −6.7 to −8.7° (thesis'
+//! walks) laterally, but 3.0–3.3° anteriorly on the thesis' walks, where the anterior
+//! sensor's frontal tilt then pitches the whole lower leg by about 3°; 2 mm is the
+//! largest slack that keeps that below 3° on all four walks. Slides across the knee
+//! (the femur's x) do nothing (−4.4°); all three axes at 1 cm give −9.2° at twice the
+//! cost; slides at the ankle instead do nothing (−4.6°, the foot is the planted end).
+//! Error-free tracks change by at most 0.18° per DoF (bundled walk, anterior, right hip
+//! rotation .68° → .50°; the worst DoF of the four walks 1.09° → 1.08°) and by at most
+//! .007 in the tracker's own δr (README). Cost: one coordinate per knee (3 states).
 //!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
 //! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
