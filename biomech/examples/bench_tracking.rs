@@ -68,7 +68,7 @@ fn main() {
         (
             "soft, knee positions exact,",
             JointModel::Soft { sd_rad: 0.02 },
-            None,
+            0.0,
         ),
         ("rigid", JointModel::Rigid, knee),
         ("unconstrained", JointModel::Unconstrained, knee),
@@ -116,7 +116,7 @@ fn main() {
     for trunk in [false, true] {
         let mut exact = ImuSetup::new(Configuration::Anterior, &s.ik);
         exact.trunk_sensor = trunk;
-        exact.tracker.knee_position_sd_m = None;
+        exact.tracker.knee_position_sd_m = 0.0;
         let whole_exact = best(&|| {
             let t0 = Instant::now();
             let t = simulate_and_track(&data, &exact, &[], 1).unwrap();

@@ -178,10 +178,10 @@ fn main() {
         return;
     }
     if let Ok(v) = std::env::var("KNEE_SD") {
-        // `KNEE_SD=none,0.01,0.03`: `none` = the knee positions exact.
+        // `KNEE_SD=0,0.002,0.01`: 0 = the knee positions exact.
         for sd in v.split(',') {
-            let sd: Option<f64> = sd.parse().ok();
-            variant(&format!("knee position sd {sd:?}"), &|s| {
+            let sd: f64 = sd.parse().expect("KNEE_SD: numbers, comma-separated");
+            variant(&format!("knee position sd {sd}"), &|s| {
                 s.tracker.knee_position_sd_m = sd;
             });
         }
@@ -189,7 +189,7 @@ fn main() {
     }
     variant("defaults", &|_| {});
     variant("knee positions exact", &|s| {
-        s.tracker.knee_position_sd_m = None;
+        s.tracker.knee_position_sd_m = 0.0;
     });
     variant("no contact rows", &|s| {
         s.tracker.contact_velocity_sd = 1e3;

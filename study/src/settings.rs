@@ -579,6 +579,15 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("filter_cutoff_hz"));
+        // The knee slack from a study file: 0 switches it off, a negative one is named.
+        let s: PipelineSettings = toml::from_str("[tracker]\nknee_position_sd_m = 0.0").unwrap();
+        s.validate().unwrap();
+        let s: PipelineSettings = toml::from_str("[tracker]\nknee_position_sd_m = -0.01").unwrap();
+        let e = s.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("tracker.knee_position_sd_m") && e.contains("-0.01"),
+            "{e}"
+        );
     }
 
     /// The stage settings' own defaults are the study's: a stage used directly (tests,

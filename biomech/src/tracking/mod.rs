@@ -34,7 +34,7 @@
 //! not stay in the shank: in stance the tibia turns about the planted foot, so its turn
 //! changes the knee's height over the stance, and with it the pelvis', whose correct
 //! sensor sees that; the tibia then followed its sensor by a quarter and the rest went
-//! into femur and foot. Measured with the `tracking_variants` example (`KNEE_SD=none,…`;
+//! into femur and foot. Measured with the `tracking_variants` example (`KNEE_SD=0,…`;
 //! seed 11, 10° on the right shank sensor, mean change of knee flexion against the
 //! error-free track; the thesis' walks with their subject):
 //!
@@ -208,9 +208,9 @@ pub struct TrackerSettings {
     pub project: bool,
     /// Soft knee *positions* (the thesis' connection constraint, eq. 2.31, as a virtual
     /// measurement with noise): with soft joints every knee also gets three slides, each
-    /// measured as 0 with this standard deviation, m (module doc). `None`: the tibia
-    /// hangs exactly on the femur.
-    pub knee_position_sd_m: Option<f64>,
+    /// measured as 0 with this standard deviation, m (module doc). 0: the tibia hangs
+    /// exactly on the femur (no slide).
+    pub knee_position_sd_m: f64,
 }
 
 /// How the knees and ankles constrain the track.
@@ -257,7 +257,7 @@ impl Default for TrackerSettings {
             range_limits: true,
             project: true,
             floor: true,
-            knee_position_sd_m: Some(0.002),
+            knee_position_sd_m: 0.002,
         }
     }
 }
@@ -288,14 +288,13 @@ impl TrackerSettings {
                 "must be finite",
             ));
         }
-        if let Some(sd) = self.knee_position_sd_m {
-            if !(sd.is_finite() && sd > 0.0) {
-                return Err(Error::setting(
-                    "tracker.knee_position_sd_m",
-                    sd,
-                    "must be a positive number of metres (or absent)",
-                ));
-            }
+        let sd = self.knee_position_sd_m;
+        if !(sd.is_finite() && sd >= 0.0) {
+            return Err(Error::setting(
+                "tracker.knee_position_sd_m",
+                sd,
+                "must be 0 (knees exact) or a positive number of metres",
+            ));
         }
         if let JointModel::Soft { sd_rad } = self.joints {
             if !(sd_rad.is_finite() && sd_rad > 0.0) {
@@ -945,8 +944,8 @@ pub fn track(
         )));
     }
     if settings.joints != JointModel::Rigid {
-        let slides = matches!(settings.joints, JointModel::Soft { .. })
-            && settings.knee_position_sd_m.is_some();
+        let slides =
+            matches!(settings.joints, JointModel::Soft { .. }) && settings.knee_position_sd_m > 0.0;
         let (tm, added) = with_extra_dofs(model, slides)?;
         let mut locked = locked.to_vec();
         let mut fixed = fixed.to_vec();
@@ -1284,7 +1283,7 @@ fn track_on(
                 .iter()
                 .map(|&i| {
                     if model.coords[idx[i]].kind == JointKind::Slide {
-                        settings.knee_position_sd_m.unwrap_or(sd_rad).powi(2)
+                        settings.knee_position_sd_m.powi(2)
                     } else {
                         sd_rad.powi(2)
                     }
