@@ -97,6 +97,32 @@ fn main() {
                     acc.z.to_degrees()
                 );
             }
+            if std::env::var("POS").is_ok() {
+                // RMS of the segment origins' displacement against the error-free track,
+                // lab axes, mm (femur origin = hip centre).
+                for b in ["femur_r", "femur_l", "calcn_r", "calcn_l"] {
+                    let id = model.body_id(b).unwrap();
+                    let mut acc = nalgebra::Vector3::zeros();
+                    for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
+                        let d = model.forward(a).body[id].translation.vector
+                            - model.forward(z).body[id].translation.vector;
+                        acc += d.component_mul(&d);
+                    }
+                    let rms = (acc / r.len() as f64).map(|v| v.sqrt() * 1e3);
+                    out += &format!(" | {b} {:4.0} {:4.0} {:4.0}", rms.x, rms.y, rms.z);
+                }
+                // The feet against each other (step length and width, foot heights).
+                let (fr, fl) = (model.body_id("calcn_r").unwrap(), model.body_id("calcn_l").unwrap());
+                let mut acc = nalgebra::Vector3::zeros();
+                for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
+                    let (pa, pz) = (model.forward(a), model.forward(z));
+                    let d = (pa.body[fr].translation.vector - pa.body[fl].translation.vector)
+                        - (pz.body[fr].translation.vector - pz.body[fl].translation.vector);
+                    acc += d.component_mul(&d);
+                }
+                let rms = (acc / r.len() as f64).map(|v| v.sqrt() * 1e3);
+                out += &format!(" | feet r−l {:4.0} {:4.0} {:4.0}", rms.x, rms.y, rms.z);
+            }
             out += &format!("  div {}\n", t.health.diverged);
         }
         print!("{out}");
@@ -183,6 +209,18 @@ fn main() {
             let sd: f64 = sd.parse().expect("KNEE_SD: numbers, comma-separated");
             variant(&format!("knee position sd {sd}"), &|s| {
                 s.tracker.knee_position_sd_m = sd;
+            });
+        }
+        return;
+    }
+    if let Ok(v) = std::env::var("CONTACT") {
+        // `CONTACT=gyro:acc,…`: the foot's rest detection thresholds (rad/s, m/s²).
+        for pair in v.split(',') {
+            let (g, a) = pair.split_once(':').expect("CONTACT=gyro:acc,…");
+            let (g, a): (f64, f64) = (g.parse().unwrap(), a.parse().unwrap());
+            variant(&format!("rest below {g} rad/s, {a} m/s²"), &|s| {
+                s.tracker.contact_gyro_max = g;
+                s.tracker.contact_acc_max = a;
             });
         }
         return;
