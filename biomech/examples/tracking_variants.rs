@@ -9,7 +9,10 @@
 //! `SERIES=1` prints the segments' errors every 8th frame with the sensors' placements;
 //! `LEVER=1` prints how fast the distal joint would move if the femur or the tibia alone
 //! were turned by 10° about its lateral axis (`Δ = R(C − I)ℓ`, and its rates: what the
-//! chain's other sensors would see of such a turn).
+//! chain's other sensors would see of such a turn). `KNEE_SD=0,0.002,0.01` runs only the
+//! tracker with those knee slacks (`knee_position_sd_m`, 0 = exact), `CONTACT=1:2,2:4`
+//! only those rest-detection thresholds (rad/s : m/s²); `POS=1` adds the RMS displacement
+//! of hip centres and feet (lab axes, mm) and of the feet against each other.
 use i2s_biomech::assemble::{AssembleSettings, TrialData};
 use i2s_biomech::imu::{Configuration, I2sError};
 use i2s_biomech::tracking::pipeline::{simulate_and_track, ImuSetup};
@@ -112,7 +115,10 @@ fn main() {
                     out += &format!(" | {b} {:4.0} {:4.0} {:4.0}", rms.x, rms.y, rms.z);
                 }
                 // The feet against each other (step length and width, foot heights).
-                let (fr, fl) = (model.body_id("calcn_r").unwrap(), model.body_id("calcn_l").unwrap());
+                let (fr, fl) = (
+                    model.body_id("calcn_r").unwrap(),
+                    model.body_id("calcn_l").unwrap(),
+                );
                 let mut acc = nalgebra::Vector3::zeros();
                 for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
                     let (pa, pz) = (model.forward(a), model.forward(z));
