@@ -28,8 +28,7 @@
 
 use nalgebra::{DVector, Vector3};
 
-use super::program::{ContactInput, FrictionModel};
-use super::recruit::actuator_direction;
+use super::program::{actuator_direction, ContactInput, FrictionModel};
 
 /// Least certified distance of the demanded root wrench from the achievable ones, in
 /// body weights (forces) and body weight × height (moments).

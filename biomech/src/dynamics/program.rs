@@ -24,6 +24,18 @@ pub enum FrictionModel {
     Actuators,
 }
 
+/// Direction of actuator `k` of the five-actuator model ([`FrictionModel::Actuators`]) in
+/// (t_x, t_y, n) world components (x, y, z): the normal, then `n̂ ± μ t̂_x`, `n̂ ± μ t̂_y`.
+pub(super) fn actuator_direction(k: usize, mu: f64) -> Vector3<f64> {
+    match k {
+        0 => Vector3::new(0.0, 0.0, 1.0),
+        1 => Vector3::new(mu, 0.0, 1.0),
+        2 => Vector3::new(-mu, 0.0, 1.0),
+        3 => Vector3::new(0.0, mu, 1.0),
+        _ => Vector3::new(0.0, -mu, 1.0),
+    }
+}
+
 /// Solver of the per-frame recruitment program.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]

@@ -47,6 +47,7 @@ use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, S
 use nalgebra::{DMatrix, Vector3};
 
 use super::native::{NativeFailure, NativeSolver};
+use super::program::actuator_direction;
 pub use super::program::{
     ContactInput, FrameProblem, FrictionModel, RecruitSettings, RecruitSolution, RecruitmentSolver,
     ResidualInput, RESIDUAL_WEIGHT,
@@ -114,18 +115,6 @@ fn per_contact(friction: FrictionModel) -> usize {
     match friction {
         FrictionModel::Actuators => 5,
         FrictionModel::Cone | FrictionModel::Pyramid => 3,
-    }
-}
-
-/// Direction of actuator `k` of the five-actuator model in (t_x, t_y, n) world components
-/// (x, y, z): the normal, then `n̂ ± μ t̂_x`, `n̂ ± μ t̂_y`.
-pub(super) fn actuator_direction(k: usize, mu: f64) -> Vector3<f64> {
-    match k {
-        0 => Vector3::new(0.0, 0.0, 1.0),
-        1 => Vector3::new(mu, 0.0, 1.0),
-        2 => Vector3::new(-mu, 0.0, 1.0),
-        3 => Vector3::new(0.0, mu, 1.0),
-        _ => Vector3::new(0.0, -mu, 1.0),
     }
 }
 
