@@ -207,9 +207,9 @@ pub struct TrackerSettings {
     /// poses ([`project`]) instead of dropping the extra DoFs.
     pub project: bool,
     /// Soft knee *positions* (the thesis' connection constraint, eq. 2.31, as a virtual
-    /// measurement with noise): with soft joints every knee also gets three slides, each
-    /// measured as 0 with this standard deviation, m (module doc). 0: the tibia hangs
-    /// exactly on the femur (no slide).
+    /// measurement with noise): with soft joints every knee also gets a slide along the
+    /// tibia, measured as 0 with this standard deviation, m (module doc). 0: the tibia
+    /// hangs exactly on the femur (no slide).
     pub knee_position_sd_m: f64,
 }
 
@@ -1024,8 +1024,9 @@ fn track_passes(problem: &Problem, settings: &TrackerSettings) -> Result<Track> 
 /// knee two hinges about the tibia's x and y axes (ab/adduction and axial rotation
 /// besides the flexion hinge), at each ankle complex one hinge about the common normal of
 /// the ankle and subtalar axes, all at the joint centre and applied before the joint's own
-/// hinges. Their coordinates follow the model's (whose indices do not change); returned
-/// with the model.
+/// hinges; with `slides`, also a slide along each tibia's y axis at the knee centre,
+/// applied first (the soft knee length, `knee_position_sd_m`). Their coordinates follow
+/// the model's (whose indices do not change); returned with the model.
 pub fn with_extra_dofs(model: &Model, slides: bool) -> Result<(Model, Vec<usize>)> {
     use crate::model::{Coordinate, Joint};
     let id = |m: &Model, n: &str| m.body_id(n).map_err(|e| Error::Input(e.to_string()));
