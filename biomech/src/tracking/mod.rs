@@ -8,8 +8,9 @@
 //! and subtalar hinges about their non-orthogonal axes are the model's own joints, so the
 //! connection constraints (eq. 2.31) and the two-axis ankle (eq. 3.6–3.9: `e_2axes = 0`
 //! identically) need no virtual measurements. Chosen over the Quattracker's per-IMU
-//! states because nothing can come apart (but the soft knee length below), the state is 3·18 to 3·29 numbers instead of
-//! 16 per IMU plus constraint rows, and the output already is what the dynamics need.
+//! states because nothing can come apart (but the soft knee length below), the state is
+//! 3·18 to 3·29 numbers instead of 16 per IMU plus constraint rows, and the output
+//! already is what the dynamics need.
 //!
 //! **Soft joints** (`joints`, default `soft` with 0.1 rad): the thesis' hinge
 //! constraints (eq. 2.2) were virtual measurements with noise, so a misplaced sensor
