@@ -8,12 +8,12 @@
 //! (a GaitNormal_*.c3d of the thesis gets its subject: 62 kg, 1.73 m, plates at 12 Hz).
 use std::time::Instant;
 
-use i2s_biomech::assemble::{AssembleSettings, TrialData};
+mod common;
+
 use i2s_biomech::dynamics::DynamicsSettings;
 use i2s_biomech::imu::Configuration;
 use i2s_biomech::tracking::pipeline::{simulate_and_track, ImuSetup};
-use i2s_biomech::tracking::JointModel;
-use i2s_biomech::trial::{MarkerSet, Trial};
+use i2s_biomech::tracking::{JointModel, TrackerSettings};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -28,20 +28,7 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(3);
-    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let thesis = path.contains("GaitNormal");
-    let mut s = AssembleSettings::default();
-    if thesis {
-        s.trial.plate.lowpass_hz = 12.0;
-    }
-    let (m, h) = if thesis {
-        (Some(62.0), Some(1.73))
-    } else {
-        (None, None)
-    };
-    let trial = Trial::from_c3d_bytes(&bytes, &path, &s.trial).unwrap();
-    let set = MarkerSet::auto(&trial).unwrap();
-    let data = TrialData::build(&bytes, &path, &set, &s, m, h).unwrap();
+    let (s, data) = common::load(&path);
     let ds = DynamicsSettings::default();
     println!(
         "trial {path}: {} frames at {} Hz, best of {reps}",
@@ -60,9 +47,7 @@ fn main() {
         "reference: dynamics alone (p = 3): {:.0} frames/s",
         n / dyn_s
     );
-    let knee = ImuSetup::new(Configuration::Anterior, &s.ik)
-        .tracker
-        .knee_position_sd_m;
+    let knee = TrackerSettings::default().knee_position_sd_m;
     let joints = [
         ("soft", JointModel::Soft { sd_rad: 0.02 }, knee),
         (

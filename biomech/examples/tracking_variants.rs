@@ -13,11 +13,11 @@
 //! tracker with those knee slacks (`knee_position_sd_m`, 0 = exact), `CONTACT=1:2,2:4`
 //! only those rest-detection thresholds (rad/s : m/s²); `POS=1` adds the RMS displacement
 //! of hip centres and feet (lab axes, mm) and of the feet against each other.
-use i2s_biomech::assemble::{AssembleSettings, TrialData};
+mod common;
+
 use i2s_biomech::imu::{Configuration, I2sError};
 use i2s_biomech::tracking::pipeline::{simulate_and_track, ImuSetup};
 use i2s_biomech::tracking::JointModel;
-use i2s_biomech::trial::{MarkerSet, Trial};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -28,20 +28,7 @@ fn main() {
     let sensor = args.get(1).cloned().unwrap_or("shank_r".into());
     let seg: f64 = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(0.0);
     let lat: f64 = args.get(3).and_then(|v| v.parse().ok()).unwrap_or(10.0);
-    let bytes = std::fs::read(&path).unwrap();
-    let thesis = path.contains("GaitNormal");
-    let mut s = AssembleSettings::default();
-    if thesis {
-        s.trial.plate.lowpass_hz = 12.0;
-    }
-    let (m, h) = if thesis {
-        (Some(62.0), Some(1.73))
-    } else {
-        (None, None)
-    };
-    let trial = Trial::from_c3d_bytes(&bytes, &path, &s.trial).unwrap();
-    let set = MarkerSet::auto(&trial).unwrap();
-    let data = TrialData::build(&bytes, &path, &set, &s, m, h).unwrap();
+    let (s, data) = common::load(&path);
     let model = &data.reference.model;
     let names = [
         "pelvis_tilt",
@@ -70,6 +57,13 @@ fn main() {
             let mut setup = ImuSetup::new(config, &s.ik);
             f(&mut setup);
             let (t0, t) = tracks(&setup);
+            // Poses of the perturbed and the error-free track, frame by frame.
+            let poses: Vec<_> = t
+                .q_filtered
+                .iter()
+                .zip(&t0.q_filtered)
+                .map(|(a, z)| (model.forward(a), model.forward(z)))
+                .collect();
             out += &format!("{label:28} {:4}", &config.name()[..4]);
             for n in names {
                 let k = model.coord_id(n).unwrap();
@@ -86,9 +80,7 @@ fn main() {
             for b in ["pelvis", "femur_r", "tibia_r", "calcn_r"] {
                 let id = model.body_id(b).unwrap();
                 let mut acc = nalgebra::Vector3::zeros();
-                for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
-                    let pa = model.forward(a);
-                    let pz = model.forward(z);
+                for (pa, pz) in &poses {
                     let d = pa.body[id].rotation * pz.body[id].rotation.inverse();
                     acc += d.scaled_axis();
                 }
@@ -106,9 +98,8 @@ fn main() {
                 for b in ["femur_r", "femur_l", "calcn_r", "calcn_l"] {
                     let id = model.body_id(b).unwrap();
                     let mut acc = nalgebra::Vector3::zeros();
-                    for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
-                        let d = model.forward(a).body[id].translation.vector
-                            - model.forward(z).body[id].translation.vector;
+                    for (pa, pz) in &poses {
+                        let d = pa.body[id].translation.vector - pz.body[id].translation.vector;
                         acc += d.component_mul(&d);
                     }
                     let rms = (acc / r.len() as f64).map(|v| v.sqrt() * 1e3);
@@ -120,8 +111,7 @@ fn main() {
                     model.body_id("calcn_l").unwrap(),
                 );
                 let mut acc = nalgebra::Vector3::zeros();
-                for (a, z) in t.q_filtered.iter().zip(&t0.q_filtered) {
-                    let (pa, pz) = (model.forward(a), model.forward(z));
+                for (pa, pz) in &poses {
                     let d = (pa.body[fr].translation.vector - pa.body[fl].translation.vector)
                         - (pz.body[fr].translation.vector - pz.body[fl].translation.vector);
                     acc += d.component_mul(&d);
@@ -287,7 +277,3 @@ fn main() {
         s.tracker.joints = JointModel::Unconstrained;
     });
 }
-
-/// Per-frame sagittal (y) and frontal (x) world-rotation errors, every 8th frame.
-#[allow(dead_code)]
-pub fn series() {}

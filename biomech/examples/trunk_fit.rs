@@ -5,6 +5,8 @@
     clippy::needless_range_loop,
     clippy::type_complexity
 )]
+mod common;
+
 use i2s_biomech::assemble::{AssembleSettings, TrialData};
 use i2s_biomech::trial::MarkerSet;
 use nalgebra::{DMatrix, DVector};
@@ -12,17 +14,9 @@ use nalgebra::{DMatrix, DVector};
 fn main() {
     for path in std::env::args().skip(1) {
         let bytes = std::fs::read(&path).unwrap();
-        let any = path.contains("GaitNormal");
         let mut s = AssembleSettings::default();
         s.arm_swing = false;
-        if any {
-            s.trial.plate.lowpass_hz = 12.0;
-        }
-        let (m, h) = if any {
-            (Some(62.0), Some(1.73))
-        } else {
-            (None, None)
-        };
+        let (m, h) = common::thesis_subject(&path, &mut s);
         let d = TrialData::build(
             &bytes,
             &path,

@@ -4,6 +4,8 @@
     clippy::needless_range_loop,
     clippy::type_complexity
 )]
+mod common;
+
 use i2s_biomech::assemble::{AssembleSettings, TrialData};
 use i2s_biomech::dynamics::{validate, DynamicsSettings, FrictionModel};
 use i2s_biomech::ik::filter_coords;
@@ -15,7 +17,6 @@ fn main() {
         .nth(1)
         .unwrap_or("data/gait/overground_pig_fullbody.c3d".into());
     let bytes = std::fs::read(&path).unwrap();
-    let any = path.contains("GaitNormal");
     let build = |set: &str, t: TrunkModel| {
         let mut s = AssembleSettings::default();
         s.arm_swing = false;
@@ -25,14 +26,7 @@ fn main() {
         if let Ok(b) = std::env::var("BAND") {
             s.ik.trunk_balance_band = b.parse().unwrap();
         }
-        if any {
-            s.trial.plate.lowpass_hz = 12.0;
-        }
-        let (m, h) = if any {
-            (Some(62.0), Some(1.73))
-        } else {
-            (None, None)
-        };
+        let (m, h) = common::thesis_subject(&path, &mut s);
         TrialData::build(&bytes, &path, &MarkerSet::builtin(set).unwrap(), &s, m, h).unwrap()
     };
     let full = build("plug_in_gait_full_body", TrunkModel::Auto);
