@@ -25,8 +25,8 @@ pub struct DofError {
     pub rmse_deg: f64,
     /// The tracker's own output (before the downstream filter) against the reference.
     pub rmse_unfiltered_deg: f64,
-    /// The downstream filter applied to the reference itself: the floor of `rmse_deg`
-    /// (the reference is already filtered).
+    /// The sensors' source kinematics through the downstream filter (what a perfect
+    /// tracker would give) against the reference: the floor of `rmse_deg`.
     pub filter_floor_deg: f64,
     /// Mean tracked − reference.
     pub mean_offset_deg: f64,
@@ -44,11 +44,13 @@ pub struct TrackingCheck {
     pub dofs: Vec<DofError>,
     /// The tracked prediction against the marker-based one (mean over feet).
     pub against_markers: PredictionAgreement,
-    /// The same for the reference filtered twice (the downstream filter applied to the
-    /// filtered reference, no tracking): what filtering twice costs by itself.
+    /// The same for the sensors' source kinematics through the downstream filter, no
+    /// tracking (what a perfect tracker would give): the pipeline's floor. With the
+    /// sensors driven by the filtered reference (`imu_source_cutoff_hz = 0`) this is the
+    /// reference filtered twice.
     pub filter_floor: PredictionAgreement,
-    /// The tracked prediction against that of the reference filtered twice: the
-    /// tracker's own part, both sides filtered alike.
+    /// The tracked prediction against that of the perfect tracker: the tracker's own
+    /// part, both sides filtered alike.
     pub against_filtered_twice: PredictionAgreement,
     /// r against the plates of the marker-based and of the tracked prediction (mean over
     /// feet), when the trial has plates.
@@ -92,7 +94,8 @@ pub fn check_tracking(
     let model = &ctx.reference.model;
     let reference = &ctx.reference.ik.q_filtered;
     let rate = ctx.trial.marker_rate_hz;
-    let twice = i2s_biomech::ik::filter_coords(reference, settings.filter_cutoff_hz, rate)
+    let source = i2s_biomech::tracking::pipeline::sensor_source(&ctx.data, &setup)?;
+    let twice = i2s_biomech::ik::filter_coords(&source, settings.filter_cutoff_hz, rate)
         .map_err(|e| crate::Error::input(e.to_string()))?;
     let trunk_tracked = tracked.sensors.iter().any(|s| s == "trunk");
     let unit = |k: usize| {
@@ -199,7 +202,9 @@ impl TrackingCheck {
                 d.dof, d.rmse_deg, d.rmse_unfiltered_deg, d.filter_floor_deg, d.mean_offset_deg
             ));
         }
-        s.push_str("  (floor: the downstream 5 Hz filter applied to the reference itself)\n");
+        s.push_str(
+            "  (floor: the sensors' source through the downstream filter, a perfect tracker)\n",
+        );
         if let Some(m) = &self.against_markers.mean {
             s.push_str(&format!(
                 "GRF/GRM of the tracked kinematics against the marker-based prediction ({} foot-frames)\n",
@@ -262,38 +267,37 @@ mod tests {
     const C3D: &[u8] = include_bytes!("../../data/gait/overground_pig_fullbody.c3d");
 
     /// Error-free placement on the bundled walk (issue 12, must-show 2): the tracked
-    /// prediction against the marker-based one filtered alike agrees to δr < .01 on Fx,
-    /// Fz and My (measured .000 .001 .000), < .02 on Mz (.012); against the reference
-    /// filtered once, most of δr is the second filter (`filter_floor`, measured within
-    /// .001 on Fx, Fz and My), and the three agreements are consistent.
+    /// prediction against the marker-based one agrees to δr < .01 on Fx, Fz and My and
+    /// < .03 on the others (measured .001 .019 .001 .027 .002 .009, anterior, seed 1).
+    /// With the sensors driven by the filtered reference, the track is low-passed twice
+    /// and Mx misses by far (measured δr .111, of which the floor .063).
     #[test]
     fn error_free_track_predicts_what_the_markers_do() {
         let settings = PipelineSettings::default();
         let set = i2s_biomech::trial::MarkerSet::builtin("plug_in_gait_full_body").unwrap();
         let ctx = TrialContext::build(C3D, "bundled.c3d", &set, &settings, None, None).unwrap();
         let c = check_tracking(&ctx, &settings, Configuration::Anterior, 1).unwrap();
-        let own = c.against_filtered_twice.mean.as_ref().unwrap();
-        let floor = c.filter_floor.mean.as_ref().unwrap();
         let all = c.against_markers.mean.as_ref().unwrap();
-        println!(
-            "own r {:?}\nfloor r {:?}\nall r {:?}",
-            own.r, floor.r, all.r
-        );
-        for (k, lim) in [(0, 0.01), (2, 0.01), (4, 0.01), (5, 0.02)] {
-            assert!(
-                1.0 - own.r[k] < lim,
-                "{}: own δr {:.3}",
-                COMPONENTS[k],
-                1.0 - own.r[k]
-            );
-            assert!(
-                (1.0 - all.r[k]) - (1.0 - floor.r[k]) < lim,
-                "{}: δr {:.3} against the floor {:.3}",
-                COMPONENTS[k],
-                1.0 - all.r[k],
-                1.0 - floor.r[k]
-            );
+        let own = c.against_filtered_twice.mean.as_ref().unwrap();
+        println!("all r {:?}\nown r {:?}", all.r, own.r);
+        for k in 0..6 {
+            let lim = if [0, 2, 4].contains(&k) { 0.01 } else { 0.03 };
+            let dr = 1.0 - all.r[k];
+            assert!(dr < lim, "{}: δr {dr:.3} (≥ {lim})", COMPONENTS[k]);
         }
+        assert!(!c.health.diverged);
+        let twice = PipelineSettings {
+            imu_source_cutoff_hz: 0.0,
+            ..PipelineSettings::default()
+        };
+        let c0 = check_tracking(&ctx, &twice, Configuration::Anterior, 1).unwrap();
+        let dr = |a: &PredictionAgreement| 1.0 - a.mean.as_ref().unwrap().r[3];
+        println!(
+            "filtered twice: Mx δr {:.3}, floor {:.3}",
+            dr(&c0.against_markers),
+            dr(&c0.filter_floor)
+        );
+        assert!(dr(&c0.against_markers) > 0.05 && dr(&c0.filter_floor) > 0.04);
         assert!(!c.health.diverged);
     }
 }

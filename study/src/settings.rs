@@ -197,14 +197,19 @@ pub struct PipelineSettings {
     /// `balanced` trunk: keep the demanded centre of pressure within this central
     /// fraction of the stance foot's medio-lateral extent, in [0, 1].
     pub trunk_balance_band: f64,
-    /// IMU sample rate, Hz (absent: the trial's marker rate; the signals are resampled
-    /// from the splined kinematics, the track back to the marker frames).
+    /// IMU sample rate, Hz (absent: the marker rate times the smallest whole number that
+    /// reaches 200 Hz; the signals are sampled from the splined kinematics, the track
+    /// brought back to the marker frames).
     pub imu_rate_hz: Option<f64>,
     /// Sensor errors as a multiple of the Xsens MTi-1 datasheet's (1 = datasheet, 0 =
     /// none; `i2s_biomech::imu` module doc).
     pub imu_noise_scale: f64,
     /// A sensor on the HAT when the trial measures the trunk (else the trunk model).
     pub imu_trunk_sensor: bool,
+    /// Low-pass of the raw IK that drives the virtual sensors, Hz (default 8); 0 = the
+    /// filtered reference itself, else above `filter_cutoff_hz`
+    /// (`i2s_biomech::tracking::pipeline::ImuSetup::source_cutoff_hz`).
+    pub imu_source_cutoff_hz: f64,
     /// The tracker (`[pipeline.tracker]`; `i2s_biomech::tracking` module doc).
     pub tracker: i2s_biomech::tracking::TrackerSettings,
     /// The leg whose sensor a systematic study perturbs (the pelvis has none).
@@ -250,6 +255,7 @@ impl Default for PipelineSettings {
             imu_rate_hz: None,
             imu_noise_scale: 1.0,
             imu_trunk_sensor: true,
+            imu_source_cutoff_hz: i2s_biomech::tracking::pipeline::SOURCE_CUTOFF_HZ,
             tracker: i2s_biomech::tracking::TrackerSettings::default(),
             i2s_leg: FootSide::Right,
         }
@@ -334,6 +340,17 @@ impl PipelineSettings {
                 &f("contact_transition_ratios"),
                 format!("[{zr}, {vr}]"),
                 "must be two numbers in [0, 1)",
+            ));
+        }
+        let c = self.imu_source_cutoff_hz;
+        if !(c == 0.0 || (c.is_finite() && c > self.filter_cutoff_hz)) {
+            return Err(Error::setting(
+                &f("imu_source_cutoff_hz"),
+                c,
+                format!(
+                    "must be 0 (the sensors see the filtered reference) or above filter_cutoff_hz ({})",
+                    self.filter_cutoff_hz
+                ),
             ));
         }
         if let Some(r) = self.imu_rate_hz {
@@ -438,6 +455,7 @@ impl PipelineSettings {
         s.noise = i2s_biomech::imu::SensorNoise::xsens_mti1().scaled(self.imu_noise_scale);
         s.tracker = self.tracker.clone();
         s.trunk_sensor = self.imu_trunk_sensor;
+        s.source_cutoff_hz = self.imu_source_cutoff_hz;
         s.contact = self.contact_settings();
         s
     }
@@ -588,6 +606,29 @@ mod tests {
             e.contains("tracker.knee_position_sd_m") && e.contains("-0.01"),
             "{e}"
         );
+        // The sensors' source: 0 (the filtered reference) or above the downstream filter.
+        for (v, ok) in [
+            (0.0, true),
+            (8.0, true),
+            (5.0, false),
+            (3.0, false),
+            (-1.0, false),
+        ] {
+            let s = PipelineSettings {
+                imu_source_cutoff_hz: v,
+                ..Default::default()
+            };
+            match s.validate() {
+                Ok(()) => assert!(ok, "{v} accepted"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(
+                        !ok && e.contains("pipeline.imu_source_cutoff_hz"),
+                        "{v}: {e}"
+                    );
+                }
+            }
+        }
     }
 
     /// The stage settings' own defaults are the study's: a stage used directly (tests,

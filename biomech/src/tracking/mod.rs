@@ -169,6 +169,15 @@ use crate::{Error, Result};
 /// the floor rows), while error-free the worst joint RMSE there is 0.97° against 1.09°.
 pub const FLOOR_MARGIN_M: f64 = 0.0;
 
+/// The sample rate the tracker's per-sample figures are stated for, Hz: the measurement
+/// standard deviations (`gyro_sd`, `acc_sd`, `heading_sd`, the contact and soft-joint
+/// rows) and `contact_min_samples`. At another rate the variances are scaled by
+/// rate / this and the sample count by the same ratio, so the information per second and
+/// the shortest rest in seconds stay what they were tuned to. Without this, the same
+/// bundled walk resampled to 300 Hz tracked with a worst joint RMSE of 8.4° (0.6° at its
+/// own 100 Hz): three times the updates per second pinned the feet three times as hard.
+pub const TUNED_RATE_HZ: f64 = 100.0;
+
 /// Tracker settings (module doc).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -182,11 +191,13 @@ pub struct TrackerSettings {
     pub jerk_rotation: f64,
     /// White-jerk density of the pelvis translations, m/s³/√Hz.
     pub jerk_translation: f64,
-    /// Measurement standard deviations: gyroscope rad/s, accelerometer m/s², heading rad.
+    /// Measurement standard deviations per sample at [`TUNED_RATE_HZ`] (scaled to the IMU
+    /// rate): gyroscope rad/s, accelerometer m/s², heading rad.
     pub gyro_sd: f64,
     pub acc_sd: f64,
     pub heading_sd: f64,
-    /// Contact detection on the foot sensor.
+    /// Contact detection on the foot sensor; `contact_min_samples` is counted at
+    /// [`TUNED_RATE_HZ`] (scaled to the IMU rate).
     pub contact_gyro_max: f64,
     pub contact_acc_max: f64,
     pub contact_min_samples: usize,
@@ -258,7 +269,7 @@ impl Default for TrackerSettings {
             range_limits: true,
             project: true,
             floor: true,
-            knee_position_sd_m: 0.002,
+            knee_position_sd_m: 0.01,
         }
     }
 }
@@ -368,12 +379,20 @@ pub fn foot_points(model: &Model, s: usize) -> Result<[Vector3<f64>; 3]> {
     Ok([p(0.01, 0.005)?, p(0.17, -0.025)?, p(0.155, 0.045)?])
 }
 
-/// Contact flags of one foot from its sensor (module doc).
+/// The shortest rest, in samples at `rate_hz`: `contact_min_samples` at
+/// [`TUNED_RATE_HZ`], scaled.
+pub fn contact_min_samples_at(settings: &TrackerSettings, rate_hz: f64) -> usize {
+    ((settings.contact_min_samples as f64 * rate_hz / TUNED_RATE_HZ).round() as usize).max(1)
+}
+
+/// Contact flags of one foot from its sensor sampled at `rate_hz` (module doc).
 pub fn detect_contact(
     gyro: &[[f64; 3]],
     acc: &[[f64; 3]],
+    rate_hz: f64,
     settings: &TrackerSettings,
 ) -> Vec<bool> {
+    let min_samples = contact_min_samples_at(settings, rate_hz);
     let raw: Vec<bool> = gyro
         .iter()
         .zip(acc)
@@ -391,7 +410,7 @@ pub fn detect_contact(
             while j < raw.len() && raw[j] {
                 j += 1;
             }
-            if j - i >= settings.contact_min_samples {
+            if j - i >= min_samples {
                 out[i..j].iter_mut().for_each(|v| *v = true);
             }
             i = j;
@@ -1164,10 +1183,10 @@ fn track_on(
     let foot_sensor = |s: &str| signals.names.iter().position(|n| n == s);
     let contact: [Vec<bool>; 2] = [
         foot_sensor("foot_r")
-            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], settings))
+            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], signals.rate_hz, settings))
             .unwrap_or_else(|| vec![false; ns]),
         foot_sensor("foot_l")
-            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], settings))
+            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], signals.rate_hz, settings))
             .unwrap_or_else(|| vec![false; ns]),
     ];
 
@@ -1263,14 +1282,16 @@ fn track_on(
         block_cols(&ev.foot_chain[0], 2),
         block_cols(&ev.foot_chain[1], 2),
     ];
+    // Per-sample variances at this rate (the settings are stated at `TUNED_RATE_HZ`).
+    let per_sample = signals.rate_hz / TUNED_RATE_HZ;
     let var = [
-        settings.gyro_sd.powi(2),
-        settings.gyro_sd.powi(2),
-        settings.gyro_sd.powi(2),
-        settings.acc_sd.powi(2),
-        settings.acc_sd.powi(2),
-        settings.acc_sd.powi(2),
-        settings.heading_sd.powi(2),
+        settings.gyro_sd.powi(2) * per_sample,
+        settings.gyro_sd.powi(2) * per_sample,
+        settings.gyro_sd.powi(2) * per_sample,
+        settings.acc_sd.powi(2) * per_sample,
+        settings.acc_sd.powi(2) * per_sample,
+        settings.acc_sd.powi(2) * per_sample,
+        settings.heading_sd.powi(2) * per_sample,
     ];
     let want_heading = magnetic_field().y.atan2(magnetic_field().x);
     let soft = match settings.joints {
@@ -1284,11 +1305,12 @@ fn track_on(
             let var: Vec<f64> = cols
                 .iter()
                 .map(|&i| {
-                    if model.coords[idx[i]].kind == JointKind::Slide {
-                        settings.knee_position_sd_m.powi(2)
-                    } else {
-                        sd_rad.powi(2)
-                    }
+                    per_sample
+                        * if model.coords[idx[i]].kind == JointKind::Slide {
+                            settings.knee_position_sd_m.powi(2)
+                        } else {
+                            sd_rad.powi(2)
+                        }
                 })
                 .collect();
             Some((h, cols, var))
@@ -1399,7 +1421,7 @@ fn track_on(
                 if resting {
                     for d in 0..3 {
                         r.push(-v[d]);
-                        var.push(settings.contact_velocity_sd.powi(2));
+                        var.push(settings.contact_velocity_sd.powi(2) * per_sample);
                     }
                 }
                 r.push(
@@ -1409,7 +1431,7 @@ fn track_on(
                         floor_z
                     } - p.z,
                 );
-                var.push(settings.contact_height_sd.powi(2));
+                var.push(settings.contact_height_sd.powi(2) * per_sample);
             }
             match f.update(&h, cols, &r, &var, &x_bar) {
                 Some(e) => {

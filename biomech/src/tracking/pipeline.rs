@@ -17,7 +17,7 @@ use crate::{Error, Result};
 #[derive(Debug, Clone)]
 pub struct ImuSetup {
     pub config: Configuration,
-    /// Sample rate, Hz; `None` = the trial's marker rate.
+    /// Sample rate, Hz; `None` = [`default_imu_rate`] of the trial's marker rate.
     pub rate_hz: Option<f64>,
     pub noise: SensorNoise,
     pub tracker: TrackerSettings,
@@ -31,20 +31,36 @@ pub struct ImuSetup {
     /// calibration of a real IMU setup, here taken from the reference so that the
     /// comparison with it measures the tracking and not the marker model's sole height.
     pub ground_from_reference: bool,
-    /// Low-pass of the reference IK before it drives the virtual sensors, Hz; 0 (the
-    /// default) = the filtered reference itself. A cut-off above `filter_cutoff_hz` lets
-    /// the downstream filter of the track reproduce the reference's own filtering instead
-    /// of low-passing twice, but the IK's content between 5 and 15 Hz (marker noise and
-    /// soft tissue, not gait) then reaches the sensors: measured on the thesis' walk 3,
-    /// anterior, the worst joint RMSE rose from 0.81° to 6.9° with 15 Hz, and the GRF
-    /// agreement did not improve.
+    /// Low-pass of the reference IK before it drives the virtual sensors, Hz
+    /// ([`SOURCE_CUTOFF_HZ`]); 0 = the filtered reference itself. A cut-off above
+    /// `filter_cutoff_hz` lets the downstream filter of the track reproduce the
+    /// reference's own filtering instead of low-passing twice (module doc of
+    /// [`crate::tracking`]: what each choice measured). Ignored at or above half the
+    /// marker rate.
     pub source_cutoff_hz: f64,
     /// The dynamics' contact model (the balanced trunk's stance frames).
     pub contact: crate::dynamics::contact::ContactSettings,
 }
 
-/// Default of [`ImuSetup::source_cutoff_hz`], Hz.
-pub const SOURCE_CUTOFF_HZ: f64 = 0.0;
+/// Default of [`ImuSetup::source_cutoff_hz`], Hz: the sensors see the motion up to 8 Hz,
+/// the track is low-passed at 5 Hz like the reference, so the tracked kinematics are
+/// filtered once, not twice.
+pub const SOURCE_CUTOFF_HZ: f64 = 8.0;
+
+/// The lowest IMU rate by default, Hz ([`default_imu_rate`]).
+pub const MIN_IMU_RATE_HZ: f64 = 200.0;
+
+/// The IMU rate when none is stated: the marker rate times the smallest whole number that
+/// reaches [`MIN_IMU_RATE_HZ`] (every marker frame is a sample). At 100 Hz the tracker's
+/// constant-acceleration step of 10 ms follows the sensors' 5–8 Hz content too coarsely:
+/// on the thesis' walk 1 the worst joint RMSE was 1.46° against 0.96° at 200 Hz (module
+/// doc of [`crate::tracking`]).
+pub fn default_imu_rate(marker_rate_hz: f64) -> f64 {
+    if !(marker_rate_hz > 0.0) || marker_rate_hz >= MIN_IMU_RATE_HZ {
+        return marker_rate_hz;
+    }
+    marker_rate_hz * (MIN_IMU_RATE_HZ / marker_rate_hz - 1e-9).ceil()
+}
 
 impl ImuSetup {
     /// Defaults on the trunk and filter settings of an IK.
@@ -129,7 +145,7 @@ pub fn simulate_and_track(
             m.placement(e)
         })
         .collect();
-    let imu_rate = setup.rate_hz.unwrap_or(rate);
+    let imu_rate = setup.rate_hz.unwrap_or_else(|| default_imu_rate(rate));
     let mut setup = setup.clone();
     if setup.ground_from_reference {
         if let Some(h) = reference_ground_height(data)? {

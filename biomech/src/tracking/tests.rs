@@ -114,6 +114,51 @@ fn shank_errors_reach_the_kinematics_as_the_thesis_found() {
     }
 }
 
+/// The tracker's per-sample figures are stated at `TUNED_RATE_HZ` and scaled: the
+/// bundled walk (100 Hz markers) resampled to 300 Hz IMUs tracks about as well as at
+/// 100 Hz. Before the scaling its worst joint RMSE there was 8.4° (contact rows three
+/// times as many per second, pinning the feet; contact NIS 10 against 0.04).
+#[test]
+fn the_tracker_is_tuned_per_second_not_per_sample() {
+    let mut s = setup(Configuration::Anterior);
+    s.rate_hz = Some(300.0);
+    let t = simulate_and_track(bundled(), &s, &[], 11).unwrap();
+    let base = run(Configuration::Anterior, &[], 11);
+    assert!(!t.health.diverged, "{:?}", t.health);
+    assert!(t.health.nis_contact < 1.0, "{:?}", t.health);
+    for dof in JOINT_DOFS {
+        for side in ["r", "l"] {
+            let name = format!("{dof}_{side}");
+            let e = rmse(&t, &name);
+            assert!(
+                e < 1.5,
+                "300 Hz: {name} RMSE {e:.2}° (100 Hz {:.2}°)",
+                rmse(&base, &name)
+            );
+        }
+    }
+    // The same share of samples at rest (the shortest rest is in seconds).
+    for foot in 0..2 {
+        let at = |t: &Tracked| t.health.contact_samples[foot] as f64 / t.samples as f64;
+        assert!(
+            (at(&t) - at(&base)).abs() < 0.02,
+            "foot {foot}: {} vs {}",
+            at(&t),
+            at(&base)
+        );
+    }
+    let st = TrackerSettings::default();
+    assert_eq!(
+        contact_min_samples_at(&st, TUNED_RATE_HZ),
+        st.contact_min_samples
+    );
+    assert_eq!(
+        contact_min_samples_at(&st, 3.0 * TUNED_RATE_HZ),
+        3 * st.contact_min_samples
+    );
+    assert_eq!(contact_min_samples_at(&st, 1.0), 1);
+}
+
 /// Same seed: bit-identical signals and tracked coordinates; another seed: other noise
 /// and another track.
 #[test]
