@@ -26,37 +26,68 @@
 //! contralateral hip; soft joints keep knee flexion within 3° (tests in `tests.rs`).
 //! `unconstrained` leaves the extra DoFs free (thesis §4.2.4).
 //!
-//! **Soft knee positions** (`knee_position_sd_m`, default 0.002 m): the thesis' segment
+//! **Soft knee positions** (`knee_position_sd_m`, default 0.01 m): the thesis' segment
 //! connection constraint (eq. 2.31) is a virtual measurement *with noise*, so in its
 //! Quattracker a segment could part from its neighbour a little. Here each knee gets one
 //! slide along the tibia's long axis (its rest frame's y, at the knee centre, acting
-//! before the knee's own joints), measured as 0 with that standard deviation. Without it
-//! a lateral shank sensor's θ_lat (about its surface normal, nearly the knee axis) could
-//! not stay in the shank: in stance the tibia turns about the planted foot, so its turn
-//! changes the knee's height over the stance, and with it the pelvis', whose correct
+//! before the knee's own joints), measured as 0 with that standard deviation; the output
+//! is projected onto the model's joints, so the slide never reaches the dynamics. Without
+//! it a lateral shank sensor's θ_lat (about its surface normal, nearly the knee axis)
+//! could not stay in the shank: in stance the tibia turns about the planted foot, so its
+//! turn changes the knee's height over the stance, and with it the pelvis', whose correct
 //! sensor sees that; the tibia then followed its sensor by a quarter and the rest went
-//! into femur and foot. Measured with the `tracking_variants` example (`KNEE_SD=0,…`;
+//! into femur and foot. Measured with the `tracking_variants` example (`KNEE_SD=0,0.01`;
 //! seed 11, 10° on the right shank sensor, mean change of knee flexion against the
-//! error-free track; the thesis' walks with their subject):
+//! error-free track; the thesis' walks with their subject; the sensors' source and rate
+//! below):
 //!
-//! | walk | lateral θ_lat: knee, ankle | anterior θ_lat: knee | θ_seg: knee (lat / ant) |
+//! | walk | lateral θ_lat: knee, ankle (exact → 1 cm) | anterior θ_lat: knee | θ_seg: knee (lat / ant) |
 //! |---|---|---|---|
-//! | bundled, knee exact | −4.55°, −8.37° | 0.25° | |
-//! | bundled, 2 mm (default) | −8.03°, −7.31° | 0.99° | −0.83° / −0.63° |
-//! | thesis walk 1, exact → 2 mm | −5.26 → −6.43°, −9.75 → −9.32° | 1.34 → 2.62° | 0.49° / 0.50° |
-//! | thesis walk 2, exact → 2 mm | −5.42 → −6.59°, −9.35 → −9.03° | 1.83 → 2.94° | 0.98° / 0.95° |
-//! | thesis walk 3, exact → 2 mm | −6.03 → −8.42°, −8.89 → −8.20° | 2.01 → 2.98° | 0.84° / 0.82° |
+//! | bundled | −4.66 → −8.14°, −7.64 → −6.90° | 0.15 → 0.78° | −0.79° / −0.60° |
+//! | thesis walk 1 | −5.43 → −6.96°, −8.93 → −8.67° | 1.20 → 2.16° | 0.30° / 0.28° |
+//! | thesis walk 2 | −5.56 → −7.05°, −8.28 → −8.16° | 1.47 → 2.32° | 0.62° / 0.59° |
+//! | thesis walk 3 | −6.22 → −8.68°, −7.98 → −7.58° | 1.68 → 2.37° | 0.52° / 0.52° |
 //!
-//! Looser slack moves both: 1 cm gives −8.80° (bundled) and −6.7 to −8.7° (thesis'
-//! walks) laterally, but 3.0–3.3° anteriorly on the thesis' walks, where the anterior
-//! sensor's frontal tilt then pitches the whole lower leg by about 3°; 2 mm is the
-//! largest slack that keeps that below 3° on all four walks. Slides across the knee
-//! (the femur's x) do nothing (−4.4°); all three axes at 1 cm give −9.2° at twice the
-//! cost; slides at the ankle instead do nothing (−4.6°, the foot is the planted end).
-//! Error-free tracks change by at most 0.18° per DoF (bundled walk, anterior, right hip
-//! rotation .68° → .50°; the worst DoF of the four walks 1.09° → 1.08°) and by at most
-//! .007 in the tracker's own δr (README). Cost: one coordinate per knee (3 states).
+//! The slack was chosen with the source and rate below. With the sensors on the filtered
+//! reference at 100 Hz, 2 mm had been the largest slack that kept the anterior case
+//! below 3° on all four walks (1 cm gave 3.0–3.3° there, the anterior sensor's frontal
+//! tilt pitching the whole lower leg); with the 8 Hz source at 200 Hz, 2 mm gave only
+//! −7.24° on the bundled walk, 5 mm −7.88°, 8 mm −8.07°, 12 mm −8.19°, with the anterior
+//! case at most 2.4° on every walk. Slides across the knee (the femur's x) do nothing
+//! (−4.4°); all three axes at 1 cm give −9.2° at twice the cost; slides at the ankle
+//! instead do nothing (−4.6°, the foot is the planted end). Cost: one coordinate per
+//! knee (3 states).
 //!
+//! **The sensors' source and rate** (`ImuSetup::source_cutoff_hz`, default 8 Hz; the IMU
+//! rate by default the marker rate times the smallest whole number reaching 200 Hz,
+//! [`pipeline::default_imu_rate`]). The marker-based reference is the raw IK low-passed
+//! at 5 Hz, and the track is low-passed at 5 Hz as well. Driving the sensors by the
+//! filtered reference would low-pass the track twice: error-free, the GRF/GRM of the
+//! track then missed the marker-based prediction by δr up to .13 (bundled Mx), nearly
+//! all of it the second filter. The sensors see the raw IK low-passed at 8 Hz instead
+//! (the motion up to 8 Hz; above, marker noise), and the track is filtered once. At
+//! 100 Hz the tracker's 10 ms constant-acceleration step follows that content too
+//! coarsely (thesis walk 1: worst joint RMSE 1.46° against 0.96° at 200 Hz, Mx δr .053
+//! against .034). Error-free, with `coordinator check-tracking` (seed 1, anterior; the
+//! README has both configurations):
+//!
+//! | sensors' source, IMU rate | bundled: worst DoF, δr Fy, Mx | walk 1 | walk 2 | walk 3 |
+//! |---|---|---|---|---|
+//! | filtered reference, 100 Hz (before) | 0.57°, .068, .130 | 1.08°, .053, .105 | 0.81°, .045, .080 | 0.87°, .037, .075 |
+//! | 8 Hz, 100 Hz | 0.84°, .026, .059 | 1.46°, .038, .053 | 0.80°, .017, .033 | 1.12°, .035, .037 |
+//! | 8 Hz, 200 Hz (2 mm knees) | 0.68°, .018, .024 | 0.96°, .025, .034 | 0.70°, .015, .013 | 0.88°, .023, .016 |
+//! | 12 Hz, 200 Hz (2 mm knees) | 0.75°, .015, .023 | 0.93°, .014, .018 | 0.85°, .011, .015 | 1.35°, .016, .014 |
+//! | 8 Hz, 200 Hz, 1 cm knees (defaults) | 0.71°, .019, .027 | 0.89°, .026, .032 | 0.76°, .017, .012 | 0.85°, .022, .015 |
+//!
+//! (An earlier build measured 15 Hz on walk 3 with a worst RMSE of 6.9°; at 200 Hz 15 Hz
+//! still gives 3–4° of hip rotation, 10 Hz 1.9° on walks 2 and 3.) The worst DoF is hip
+//! rotation everywhere: a mean offset of about 1° of the thigh's heading.
+//!
+//! **Per second, not per sample**: the measurement standard deviations and
+//! `contact_min_samples` are stated at [`TUNED_RATE_HZ`] = 100 Hz and scaled to the IMU
+//! rate (variances × rate / 100 Hz), so information per second and the shortest rest in
+//! seconds do not change with the rate (test `the_tracker_is_tuned_per_second_not_per_sample`).
+
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
 //! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
 //! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
