@@ -39,6 +39,10 @@ pub struct TrackingCheck {
     pub configuration: String,
     pub seed: u64,
     pub sensors: Vec<String>,
+    /// The sensors' sample rate, Hz.
+    pub imu_rate_hz: f64,
+    /// The low-pass of the raw IK that drove the sensors, Hz (0: the filtered reference).
+    pub source_cutoff_hz: f64,
     /// How the HAT moved in the track: its sensor, or the trunk model.
     pub trunk: String,
     pub dofs: Vec<DofError>,
@@ -164,6 +168,10 @@ pub fn check_tracking(
         configuration: config.name().into(),
         seed,
         sensors: tracked.sensors.clone(),
+        imu_rate_hz: setup
+            .rate_hz
+            .unwrap_or_else(|| i2s_biomech::tracking::pipeline::default_imu_rate(rate)),
+        source_cutoff_hz: i2s_biomech::tracking::pipeline::source_cutoff(&setup, rate),
         trunk: tracked.trunk.describe().into(),
         dofs,
         against_markers,
@@ -183,12 +191,18 @@ impl TrackingCheck {
     /// Human-readable text.
     pub fn to_text(&self) -> String {
         let mut s = format!(
-            "{}: {} configuration, seed {}, {} sensors ({}); trunk {}\n",
+            "{}: {} configuration, seed {}, {} sensors ({}) at {} Hz, driven by {}; trunk {}\n",
             self.trial,
             self.configuration,
             self.seed,
             self.sensors.len(),
             self.sensors.join(", "),
+            self.imu_rate_hz,
+            if self.source_cutoff_hz > 0.0 {
+                format!("the raw IK low-passed at {} Hz", self.source_cutoff_hz)
+            } else {
+                "the filtered reference".into()
+            },
             self.trunk
         );
         s.push_str("joint angles against the marker-based reference, deg (pelvis_tz: mm)\n");
@@ -280,10 +294,10 @@ mod tests {
         let all = c.against_markers.mean.as_ref().unwrap();
         let own = c.against_filtered_twice.mean.as_ref().unwrap();
         println!("all r {:?}\nown r {:?}", all.r, own.r);
-        for k in 0..6 {
+        for (k, (c, r)) in COMPONENTS.iter().zip(all.r).enumerate() {
             let lim = if [0, 2, 4].contains(&k) { 0.01 } else { 0.03 };
-            let dr = 1.0 - all.r[k];
-            assert!(dr < lim, "{}: δr {dr:.3} (≥ {lim})", COMPONENTS[k]);
+            let dr = 1.0 - r;
+            assert!(dr < lim, "{c}: δr {dr:.3} (≥ {lim})");
         }
         assert!(!c.health.diverged);
         let twice = PipelineSettings {

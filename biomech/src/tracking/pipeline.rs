@@ -56,7 +56,7 @@ pub const MIN_IMU_RATE_HZ: f64 = 200.0;
 /// on the thesis' walk 1 the worst joint RMSE was 1.46° against 0.96° at 200 Hz (module
 /// doc of [`crate::tracking`]).
 pub fn default_imu_rate(marker_rate_hz: f64) -> f64 {
-    if !(marker_rate_hz > 0.0) || marker_rate_hz >= MIN_IMU_RATE_HZ {
+    if !marker_rate_hz.is_finite() || marker_rate_hz <= 0.0 || marker_rate_hz >= MIN_IMU_RATE_HZ {
         return marker_rate_hz;
     }
     marker_rate_hz * (MIN_IMU_RATE_HZ / marker_rate_hz - 1e-9).ceil()
@@ -253,12 +253,23 @@ pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
 pub fn sensor_source(data: &TrialData, setup: &ImuSetup) -> Result<Vec<Vec<f64>>> {
     let rate = data.trial.marker_rate_hz;
     let ik = &data.reference.ik;
-    if !(setup.source_cutoff_hz > setup.ik.filter_cutoff_hz && setup.source_cutoff_hz < 0.5 * rate)
-    {
+    let cutoff = source_cutoff(setup, rate);
+    if cutoff == 0.0 {
         return Ok(ik.q_filtered.clone());
     }
-    crate::ik::filter_coords(&ik.q, setup.source_cutoff_hz, rate)
-        .map_err(|e| Error::Input(e.to_string()))
+    crate::ik::filter_coords(&ik.q, cutoff, rate).map_err(|e| Error::Input(e.to_string()))
+}
+
+/// The low-pass of the raw IK that drives the sensors at this marker rate, Hz: the
+/// setting when it lies above the downstream filter and below half the marker rate,
+/// else 0 (the filtered reference itself).
+pub fn source_cutoff(setup: &ImuSetup, marker_rate_hz: f64) -> f64 {
+    let c = setup.source_cutoff_hz;
+    if c > setup.ik.filter_cutoff_hz && c < 0.5 * marker_rate_hz {
+        c
+    } else {
+        0.0
+    }
 }
 
 /// Tracks and brings the result to the marker frames (a cubic spline when the IMU rate

@@ -147,6 +147,18 @@ fn the_tracker_is_tuned_per_second_not_per_sample() {
             at(&base)
         );
     }
+    // The default IMU rate: every marker frame a sample, at least 200 Hz.
+    use super::pipeline::default_imu_rate;
+    for (markers, imu) in [
+        (100.0, 200.0),
+        (120.0, 240.0),
+        (60.0, 240.0),
+        (50.0, 200.0),
+        (200.0, 200.0),
+        (250.0, 250.0),
+    ] {
+        assert_eq!(default_imu_rate(markers), imu, "{markers} Hz markers");
+    }
     let st = TrackerSettings::default();
     assert_eq!(
         contact_min_samples_at(&st, TUNED_RATE_HZ),
