@@ -168,9 +168,7 @@ pub fn check_tracking(
         configuration: config.name().into(),
         seed,
         sensors: tracked.sensors.clone(),
-        imu_rate_hz: setup
-            .rate_hz
-            .unwrap_or_else(|| i2s_biomech::tracking::pipeline::default_imu_rate(rate)),
+        imu_rate_hz: setup.rate_at(rate),
         source_cutoff_hz: i2s_biomech::tracking::pipeline::source_cutoff(&setup, rate),
         trunk: tracked.trunk.describe().into(),
         dofs,

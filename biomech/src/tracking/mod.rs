@@ -87,7 +87,7 @@
 //! `contact_min_samples` are stated at [`TUNED_RATE_HZ`] = 100 Hz and scaled to the IMU
 //! rate (variances × rate / 100 Hz), so information per second and the shortest rest in
 //! seconds do not change with the rate (test `the_tracker_is_tuned_per_second_not_per_sample`).
-
+//!
 //! **Process model**: per coordinate a constant-acceleration model with white jerk,
 //! `F = [[1, T, T²/2], [0, 1, T], [0, 0, 1]]` and
 //! `Q = σ_j² [[T⁵/20, T⁴/8, T³/6], [T⁴/8, T³/3, T²/2], [T³/6, T²/2, T]]`
@@ -208,6 +208,40 @@ pub const FLOOR_MARGIN_M: f64 = 0.0;
 /// bundled walk resampled to 300 Hz tracked with a worst joint RMSE of 8.4° (0.6° at its
 /// own 100 Hz): three times the updates per second pinned the feet three times as hard.
 pub const TUNED_RATE_HZ: f64 = 100.0;
+
+/// The measurement rows' variances per sample at the IMU rate: the settings' standard
+/// deviations squared and scaled by rate / [`TUNED_RATE_HZ`], once per track.
+struct RowVariances {
+    /// Gyroscope (3), accelerometer (3) and heading rows of a sensor block.
+    sensor: [f64; 7],
+    contact_velocity: f64,
+    contact_height: f64,
+    /// The soft joints' extra hinges and the knee slides.
+    soft_hinge: f64,
+    knee_slide: f64,
+}
+
+impl RowVariances {
+    fn new(settings: &TrackerSettings, rate_hz: f64) -> Self {
+        let per_sample = rate_hz / TUNED_RATE_HZ;
+        let v = |sd: f64| sd.powi(2) * per_sample;
+        let (g, a, h) = (
+            v(settings.gyro_sd),
+            v(settings.acc_sd),
+            v(settings.heading_sd),
+        );
+        RowVariances {
+            sensor: [g, g, g, a, a, a, h],
+            contact_velocity: v(settings.contact_velocity_sd),
+            contact_height: v(settings.contact_height_sd),
+            soft_hinge: match settings.joints {
+                JointModel::Soft { sd_rad } => v(sd_rad),
+                _ => 0.0,
+            },
+            knee_slide: v(settings.knee_position_sd_m),
+        }
+    }
+}
 
 /// Tracker settings (module doc).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -1313,20 +1347,10 @@ fn track_on(
         block_cols(&ev.foot_chain[0], 2),
         block_cols(&ev.foot_chain[1], 2),
     ];
-    // Per-sample variances at this rate (the settings are stated at `TUNED_RATE_HZ`).
-    let per_sample = signals.rate_hz / TUNED_RATE_HZ;
-    let var = [
-        settings.gyro_sd.powi(2) * per_sample,
-        settings.gyro_sd.powi(2) * per_sample,
-        settings.gyro_sd.powi(2) * per_sample,
-        settings.acc_sd.powi(2) * per_sample,
-        settings.acc_sd.powi(2) * per_sample,
-        settings.acc_sd.powi(2) * per_sample,
-        settings.heading_sd.powi(2) * per_sample,
-    ];
+    let noise = RowVariances::new(settings, signals.rate_hz);
     let want_heading = magnetic_field().y.atan2(magnetic_field().x);
     let soft = match settings.joints {
-        JointModel::Soft { sd_rad } if !extra.is_empty() => {
+        JointModel::Soft { .. } if !extra.is_empty() => {
             let mut cols: Vec<usize> = extra
                 .iter()
                 .filter_map(|c| idx.iter().position(|k| k == c))
@@ -1336,12 +1360,11 @@ fn track_on(
             let var: Vec<f64> = cols
                 .iter()
                 .map(|&i| {
-                    per_sample
-                        * if model.coords[idx[i]].kind == JointKind::Slide {
-                            settings.knee_position_sd_m.powi(2)
-                        } else {
-                            sd_rad.powi(2)
-                        }
+                    if model.coords[idx[i]].kind == JointKind::Slide {
+                        noise.knee_slide
+                    } else {
+                        noise.soft_hinge
+                    }
                 })
                 .collect();
             Some((h, cols, var))
@@ -1400,7 +1423,7 @@ fn track_on(
             r[6] = wrap(want_heading - base.heading[s]);
             // One block; the innovation statistics of the gyroscope and accelerometer
             // rows and of the heading row (given those) from the whitened innovations.
-            match f.update(&h, cols, &r, &var, &x_bar) {
+            match f.update(&h, cols, &r, &noise.sensor, &x_bar) {
                 Some(e) => {
                     nis_sum[0] += e.rows(0, 6).norm_squared();
                     nis_rows[0] += 6;
@@ -1452,7 +1475,7 @@ fn track_on(
                 if resting {
                     for d in 0..3 {
                         r.push(-v[d]);
-                        var.push(settings.contact_velocity_sd.powi(2) * per_sample);
+                        var.push(noise.contact_velocity);
                     }
                 }
                 r.push(
@@ -1462,7 +1485,7 @@ fn track_on(
                         floor_z
                     } - p.z,
                 );
-                var.push(settings.contact_height_sd.powi(2) * per_sample);
+                var.push(noise.contact_height);
             }
             match f.update(&h, cols, &r, &var, &x_bar) {
                 Some(e) => {

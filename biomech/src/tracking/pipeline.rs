@@ -63,6 +63,13 @@ pub fn default_imu_rate(marker_rate_hz: f64) -> f64 {
 }
 
 impl ImuSetup {
+    /// The IMU sample rate on a trial of this marker rate: `rate_hz`, or
+    /// [`default_imu_rate`].
+    pub fn rate_at(&self, marker_rate_hz: f64) -> f64 {
+        self.rate_hz
+            .unwrap_or_else(|| default_imu_rate(marker_rate_hz))
+    }
+
     /// Defaults on the trunk and filter settings of an IK.
     pub fn new(config: Configuration, ik: &crate::ik::IkSettings) -> Self {
         ImuSetup {
@@ -145,7 +152,7 @@ pub fn simulate_and_track(
             m.placement(e)
         })
         .collect();
-    let imu_rate = setup.rate_hz.unwrap_or_else(|| default_imu_rate(rate));
+    let imu_rate = setup.rate_at(rate);
     let mut setup = setup.clone();
     if setup.ground_from_reference {
         if let Some(h) = reference_ground_height(data)? {

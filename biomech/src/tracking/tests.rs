@@ -147,7 +147,12 @@ fn the_tracker_is_tuned_per_second_not_per_sample() {
             at(&base)
         );
     }
-    // The default IMU rate: every marker frame a sample, at least 200 Hz.
+}
+
+/// The rate rules on their own: the default IMU rate (every marker frame a sample, at
+/// least 200 Hz) and the shortest rest scaled from `TUNED_RATE_HZ`.
+#[test]
+fn the_default_imu_rate_and_the_rest_length_follow_the_rate() {
     use super::pipeline::default_imu_rate;
     for (markers, imu) in [
         (100.0, 200.0),
