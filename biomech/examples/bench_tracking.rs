@@ -98,24 +98,21 @@ fn main() {
     // The whole job: simulate + track (defaults: soft joints, smoother) + dynamics; and,
     // as a same-run reference, with the knee positions exact (the tracker before
     // `knee_position_sd_m`).
-    for trunk in [false, true] {
-        let mut exact = ImuSetup::new(Configuration::Anterior, &s.ik);
-        exact.trunk_sensor = trunk;
-        exact.tracker.knee_position_sd_m = 0.0;
-        let whole_exact = best(&|| {
+    let job = |setup: &ImuSetup| {
+        best(&|| {
             let t0 = Instant::now();
-            let t = simulate_and_track(&data, &exact, &[], 1).unwrap();
+            let t = simulate_and_track(&data, setup, &[], 1).unwrap();
             data.solve(&t.q_filtered, &ds).unwrap();
             t0.elapsed().as_secs_f64()
-        });
+        })
+    };
+    for trunk in [false, true] {
         let mut setup = ImuSetup::new(Configuration::Anterior, &s.ik);
         setup.trunk_sensor = trunk;
-        let whole = best(&|| {
-            let t0 = Instant::now();
-            let t = simulate_and_track(&data, &setup, &[], 1).unwrap();
-            data.solve(&t.q_filtered, &ds).unwrap();
-            t0.elapsed().as_secs_f64()
-        });
+        let mut exact = setup.clone();
+        exact.tracker.knee_position_sd_m = 0.0;
+        let whole_exact = job(&exact);
+        let whole = job(&setup);
         let k = if trunk && data.reference.ik.trunk.is_measured() {
             8
         } else {

@@ -93,30 +93,31 @@ fn main() {
                 );
             }
             if std::env::var("POS").is_ok() {
-                // RMS of the segment origins' displacement against the error-free track,
-                // lab axes, mm (femur origin = hip centre).
-                for b in ["femur_r", "femur_l", "calcn_r", "calcn_l"] {
+                // RMS over the frames of a point's displacement against the error-free
+                // track, lab axes, mm; the point a function of one track's poses.
+                let rms_mm =
+                    |point: &dyn Fn(&i2s_biomech::model::Poses) -> nalgebra::Vector3<f64>| {
+                        let acc: nalgebra::Vector3<f64> = poses
+                            .iter()
+                            .map(|(pa, pz)| {
+                                let d = point(pa) - point(pz);
+                                d.component_mul(&d)
+                            })
+                            .sum();
+                        (acc / r.len() as f64).map(|v| v.sqrt() * 1e3)
+                    };
+                let origin = |b: &str| {
                     let id = model.body_id(b).unwrap();
-                    let mut acc = nalgebra::Vector3::zeros();
-                    for (pa, pz) in &poses {
-                        let d = pa.body[id].translation.vector - pz.body[id].translation.vector;
-                        acc += d.component_mul(&d);
-                    }
-                    let rms = (acc / r.len() as f64).map(|v| v.sqrt() * 1e3);
+                    move |p: &i2s_biomech::model::Poses| p.body[id].translation.vector
+                };
+                // Segment origins (femur origin = hip centre).
+                for b in ["femur_r", "femur_l", "calcn_r", "calcn_l"] {
+                    let rms = rms_mm(&origin(b));
                     out += &format!(" | {b} {:4.0} {:4.0} {:4.0}", rms.x, rms.y, rms.z);
                 }
                 // The feet against each other (step length and width, foot heights).
-                let (fr, fl) = (
-                    model.body_id("calcn_r").unwrap(),
-                    model.body_id("calcn_l").unwrap(),
-                );
-                let mut acc = nalgebra::Vector3::zeros();
-                for (pa, pz) in &poses {
-                    let d = (pa.body[fr].translation.vector - pa.body[fl].translation.vector)
-                        - (pz.body[fr].translation.vector - pz.body[fl].translation.vector);
-                    acc += d.component_mul(&d);
-                }
-                let rms = (acc / r.len() as f64).map(|v| v.sqrt() * 1e3);
+                let (fr, fl) = (origin("calcn_r"), origin("calcn_l"));
+                let rms = rms_mm(&|p| fr(p) - fl(p));
                 out += &format!(" | feet r−l {:4.0} {:4.0} {:4.0}", rms.x, rms.y, rms.z);
             }
             out += &format!("  div {}\n", t.health.diverged);
