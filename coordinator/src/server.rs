@@ -3,6 +3,7 @@
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::pin::Pin;
+use std::sync::Arc;
 use std::time::Duration;
 
 use futures::Stream;
@@ -30,6 +31,81 @@ pub struct Service {
     queue: Queue,
     lease_ttl: Duration,
     limits: Limits,
+    watches: Arc<StatusHub>,
+}
+
+/// What a study's watchers see: nothing yet, or its status (or why it cannot be read)
+/// and whether that is the last (the study has ended, or cannot be read).
+type Snapshot = Option<(std::result::Result<pb::StudyStatus, Status>, bool)>;
+
+/// Interval at which a watched study's status is read.
+const WATCH_POLL: Duration = Duration::from_millis(250);
+
+/// One status reader per watched study, shared by all its `WatchStudy` streams: a
+/// thousand watchers of a study cost one read per [`WATCH_POLL`], not a thousand
+/// (which would queue on the read pool and make each new watcher wait behind the
+/// others). The reader ends with its study or when its last watcher has gone.
+#[derive(Default)]
+struct StatusHub {
+    studies: std::sync::Mutex<
+        std::collections::HashMap<String, Arc<tokio::sync::watch::Sender<Snapshot>>>,
+    >,
+}
+
+impl StatusHub {
+    /// A receiver of `name`'s status, starting its reader if none runs.
+    fn subscribe(
+        self: &Arc<Self>,
+        queue: &Queue,
+        name: &str,
+    ) -> tokio::sync::watch::Receiver<Snapshot> {
+        let mut studies = self.studies.lock().expect("status hub lock");
+        if let Some(tx) = studies.get(name) {
+            return tx.subscribe();
+        }
+        let (tx, rx) = tokio::sync::watch::channel(None);
+        let tx = Arc::new(tx);
+        studies.insert(name.to_string(), tx.clone());
+        let (hub, queue, name) = (self.clone(), queue.clone(), name.to_string());
+        tokio::spawn(async move {
+            loop {
+                // Nobody watches any more: stop, unless a watcher joins meanwhile (it
+                // subscribes under the same lock).
+                if tx.receiver_count() == 0 {
+                    let mut studies = hub.studies.lock().expect("status hub lock");
+                    if tx.receiver_count() == 0 {
+                        studies.remove(&name);
+                        return;
+                    }
+                }
+                let (snap, end) = match queue.status(Some(&name)).await {
+                    Ok(s) => {
+                        let finished = s.iter().all(|i| !i.state.is_open());
+                        let msg = pb::StudyStatus {
+                            studies: s.iter().map(info_to_pb).collect(),
+                        };
+                        (Ok(msg), finished)
+                    }
+                    Err(e) => (Err(Status::from(e)), true),
+                };
+                if end {
+                    // The last value stays readable by the watchers holding a receiver.
+                    hub.studies.lock().expect("status hub lock").remove(&name);
+                    tx.send_replace(Some((snap, true)));
+                    return;
+                }
+                tx.send_if_modified(|cur| {
+                    let changed = !matches!((&*cur, &snap), (Some((Ok(a), _)), Ok(b)) if a == b);
+                    if changed {
+                        *cur = Some((snap, false));
+                    }
+                    changed
+                });
+                tokio::time::sleep(WATCH_POLL).await;
+            }
+        });
+        rx
+    }
 }
 
 impl Service {
@@ -38,6 +114,7 @@ impl Service {
             queue,
             lease_ttl,
             limits,
+            watches: Arc::new(StatusHub::default()),
         }
     }
 }
@@ -452,7 +529,7 @@ impl Coordinator for Service {
         let name = req.into_inner().study;
         // Fail early on an unknown study.
         self.queue.status(Some(&name)).await?;
-        let queue = self.queue.clone();
+        let mut status = self.watches.subscribe(&self.queue, &name);
         let (tx, rx) = tokio::sync::mpsc::channel(4);
         tokio::spawn(async move {
             // Counted while it runs; it ends with its study or as soon as its client
@@ -465,34 +542,18 @@ impl Coordinator for Service {
             }
             crate::telemetry::global().watch_streams.inc();
             let _open = Open;
-            let mut last = None;
             loop {
-                if tx.is_closed() {
-                    return;
-                }
-                let s = match queue.status(Some(&name)).await {
-                    Ok(s) => s,
-                    Err(e) => {
-                        let _ = tx.send(Err(Status::from(e))).await;
+                let snap = status.borrow_and_update().clone();
+                if let Some((msg, last)) = snap {
+                    if tx.send(msg).await.is_err() || last {
                         return;
                     }
-                };
-                let finished = s.iter().all(|i| !i.state.is_open());
-                let msg = pb::StudyStatus {
-                    studies: s.iter().map(info_to_pb).collect(),
-                };
-                if last.as_ref() != Some(&msg) || finished {
-                    if tx.send(Ok(msg.clone())).await.is_err() {
-                        return;
-                    }
-                    last = Some(msg);
-                }
-                if finished {
-                    return;
                 }
                 tokio::select! {
                     _ = tx.closed() => return,
-                    _ = tokio::time::sleep(Duration::from_millis(250)) => {}
+                    // An error only when the reader has ended and its last value was
+                    // seen already (an unseen one is returned first).
+                    changed = status.changed() => if changed.is_err() { return },
                 }
             }
         });

@@ -366,15 +366,27 @@ async fn watch_study_streams_until_finished() {
     c.submit(&grid_spec("watched", "validation", 200, ""), b"t")
         .await;
     let src = i2s_coordinator::cli::Source::Coordinator(c.server.url());
-    let last = tokio::time::timeout(
-        Duration::from_secs(60),
-        i2s_coordinator::cli::watch(&src, "watched"),
-    )
-    .await
-    .expect("watch ended")
-    .unwrap();
+    // Three watchers of the one study (they share its status reader) each end with it.
+    let watch = || {
+        tokio::time::timeout(
+            Duration::from_secs(60),
+            i2s_coordinator::cli::watch(&src, "watched"),
+        )
+    };
+    let (a, b, last) = tokio::join!(watch(), watch(), watch());
+    for w in [a, b] {
+        let w = w.expect("watch ended").unwrap();
+        assert_eq!(
+            (w.state, w.count(JobState::Done)),
+            (StudyState::Finished, 200)
+        );
+    }
+    let last = last.expect("watch ended").unwrap();
     assert_eq!(last.state, StudyState::Finished);
     assert_eq!(last.count(JobState::Done), 200);
+    // A watcher that comes after the end gets the final status and ends.
+    let late = watch().await.expect("watch ended").unwrap();
+    assert_eq!(late.count(JobState::Done), 200);
     // Status through gRPC and through the database agree.
     let via_grpc = i2s_coordinator::cli::status(&src, Some("watched"))
         .await
