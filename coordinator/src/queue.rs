@@ -731,6 +731,25 @@ impl Writer {
                     Err(_) => break,
                 }
             }
+            // The database cap is a connection setting, not part of any transaction: set
+            // it before the group, and answer it apart, so that another command of the
+            // group that fails (say, as full) cannot make it look failed. A raised cap
+            // then already holds for the group's writes.
+            let mut rest = Vec::with_capacity(group.len());
+            for c in group {
+                match c {
+                    Cmd::MaxDbBytes(b, r) => {
+                        let x = self.max_db_bytes(b).await;
+                        let (f, _) = finisher(r, x);
+                        f(None);
+                    }
+                    c => rest.push(c),
+                }
+            }
+            let group = rest;
+            if group.is_empty() {
+                continue;
+            }
             let t0 = std::time::Instant::now();
             if let Err(e) = sqlx::query("BEGIN IMMEDIATE").execute(&mut self.conn).await {
                 let msg = e.to_string();
