@@ -49,6 +49,12 @@ pub struct QueueConfig {
     /// Largest the database may grow, bytes (`--max-db-bytes`; SQLite
     /// `max_page_count`); beyond it writes fail as on a full disk. None: the disk's size.
     pub max_db_bytes: Option<u64>,
+    /// This build's default `[pipeline]` settings as JSON
+    /// ([`i2s_study::settings::defaults_json`]). They and their fingerprint (what its
+    /// workers must announce) are stored with every study submitted; a stored study of
+    /// another fingerprint (its done jobs computed with other defaults) is not resumed,
+    /// leased or extended, and the refusal names the defaults that differ.
+    pub pipeline_defaults: String,
 }
 
 /// Seconds between housekeeping passes (worker pruning, WAL checkpoint).
@@ -67,6 +73,7 @@ impl Default for QueueConfig {
             limits: crate::limits::Limits::default(),
             worker_ttl: Duration::from_secs(24 * 3600),
             max_db_bytes: None,
+            pipeline_defaults: i2s_study::settings::defaults_json(),
         }
     }
 }
@@ -455,8 +462,11 @@ impl Queue {
             .connect_with(options(path).read_only(true))
             .await?;
         let (tx, rx) = mpsc::channel(1024);
+        let schema = i2s_study::settings::fingerprint_of(&config.pipeline_defaults);
+        let (schema_here, defaults_here) = (schema.clone(), config.pipeline_defaults.clone());
         let writer = Writer {
             conn,
+            schema,
             config,
             studies: HashMap::new(),
             vtime: HashMap::new(),
@@ -486,6 +496,21 @@ impl Queue {
             let spec = crate::spec::study_spec_from_stored(&spec_json, &name)?;
             tracing::info!(study = %name, "resuming the enumeration of its jobs");
             q.spawn_enumeration(sid, spec);
+        }
+        // Open studies of another build's defaults are kept but not leased: say so once.
+        let other: Vec<(String, Option<String>)> = sqlx::query_as(
+            "SELECT name, pipeline_defaults FROM studies
+             WHERE state IN ('active', 'enumerating') AND pipeline_schema IS NOT NULL AND pipeline_schema <> ?
+             ORDER BY id",
+        )
+        .bind(&schema_here)
+        .fetch_all(&q.read)
+        .await?;
+        for (name, stored) in other {
+            tracing::warn!(
+                "{}",
+                other_pipeline(&name, stored.as_deref(), &defaults_here, "leased")
+            );
         }
         Ok(q)
     }
@@ -664,6 +689,8 @@ pub async fn open_read_only(path: &Path) -> Result<SqlitePool> {
 
 struct Writer {
     conn: SqliteConnection,
+    /// Fingerprint of [`QueueConfig::pipeline_defaults`].
+    schema: String,
     config: QueueConfig,
     studies: HashMap<i64, Arc<StudyMeta>>,
     /// Virtual time of each study for weighted fair leasing.
@@ -900,6 +927,27 @@ impl Writer {
         }
     }
 
+    /// Refuses to go on with a stored study (`what`: resumed, extended) submitted by a
+    /// build of other pipeline defaults: its done jobs were computed with them, the rest
+    /// would not be. A study stored before the fingerprint was recorded passes.
+    fn same_pipeline(
+        &self,
+        name: &str,
+        stored: Option<String>,
+        stored_defaults: Option<String>,
+        what: &str,
+    ) -> Result<()> {
+        match stored {
+            Some(s) if s != self.schema => Err(Error::Conflict(other_pipeline(
+                name,
+                stored_defaults.as_deref(),
+                &self.config.pipeline_defaults,
+                what,
+            ))),
+            _ => Ok(()),
+        }
+    }
+
     async fn submit(&mut self, p: PreparedStudy) -> Result<SubmitOutcome> {
         if p.job_count > self.config.max_jobs_per_study {
             return Err(Error::BadRequest(format!(
@@ -910,7 +958,7 @@ impl Writer {
             )));
         }
         let existing =
-            sqlx::query("SELECT id, spec_hash, job_count, created_at FROM studies WHERE name = ?")
+            sqlx::query("SELECT id, spec_hash, job_count, pipeline_schema, pipeline_defaults FROM studies WHERE name = ?")
                 .bind(&p.spec.name)
                 .fetch_optional(&mut self.conn)
                 .await?;
@@ -919,6 +967,7 @@ impl Writer {
             let hash: String = row.get(1);
             let count: i64 = row.get(2);
             if hash == p.hash {
+                self.same_pipeline(&p.spec.name, row.get(3), row.get(4), "resumed")?;
                 return Ok(SubmitOutcome {
                     study_id: id,
                     name: p.spec.name.clone(),
@@ -940,8 +989,8 @@ impl Writer {
         let t = now();
         let chunked = p.job_count > ENUMERATE_CHUNK;
         let id: i64 = sqlx::query(
-            "INSERT INTO studies (name, spec_hash, spec_json, spec_toml, kind, priority, max_attempts, state, job_count, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+            "INSERT INTO studies (name, spec_hash, spec_json, spec_toml, kind, priority, max_attempts, state, job_count, created_at, pipeline_schema, pipeline_defaults)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&p.spec.name)
         .bind(&p.hash)
@@ -957,6 +1006,8 @@ impl Writer {
         })
         .bind(p.job_count as i64)
         .bind(t)
+        .bind(&self.schema)
+        .bind(&self.config.pipeline_defaults)
         .fetch_one(&mut self.conn)
         .await?
         .get(0);
@@ -1064,10 +1115,16 @@ impl Writer {
     }
 
     async fn extend(&mut self, name: &str, n_new: u64) -> Result<ExtendOutcome> {
-        let row = study_row(&mut self.conn, name, "id, spec_json, job_count, state").await?;
+        let row = study_row(
+            &mut self.conn,
+            name,
+            "id, spec_json, job_count, state, pipeline_schema, pipeline_defaults",
+        )
+        .await?;
         let id: i64 = row.get(0);
         let spec_json: String = row.get(1);
         let job_count = row.get::<i64, _>(2) as u64;
+        self.same_pipeline(name, row.get(4), row.get(5), "extended")?;
         // Its jobs beyond the stored ones are still being stored: the new range would
         // collide with theirs.
         if row.get::<String, _>(3) == StudyState::Enumerating.as_str() {
@@ -1278,9 +1335,11 @@ impl Writer {
             .collect();
         let active: Vec<(i64, u32)> = sqlx::query(
             "SELECT s.id, s.priority, s.kind FROM studies s WHERE s.state = 'active'
+             AND (s.pipeline_schema IS NULL OR s.pipeline_schema = ?)
              AND EXISTS (SELECT 1 FROM jobs j WHERE j.study_id = s.id AND j.state = 'pending' AND j.not_before <= ?)
              ORDER BY s.id",
         )
+        .bind(&self.schema)
         .bind(t)
         .fetch_all(&mut self.conn)
         .await?
@@ -1954,6 +2013,26 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
 }
 
 /// The `studies` row named `name` with `columns`, or `NotFound` naming it.
+/// Why a stored study of other pipeline defaults is not `what` (resumed, extended,
+/// leased) by this build, naming the defaults that differ.
+fn other_pipeline(name: &str, stored: Option<&str>, ours: &str, what: &str) -> String {
+    let diff = stored
+        .map(|s| i2s_study::settings::defaults_diff(s, ours))
+        .unwrap_or_default();
+    let listed = if diff.is_empty() {
+        "the stored defaults are not known".to_string()
+    } else {
+        format!("stored → this build: {}", diff.join("; "))
+    };
+    format!(
+        "study `{name}` was submitted by a build with other default pipeline settings \
+         ({listed}), so it is not {what} by this one: its done jobs are kept, and \
+         finishing it with these defaults would mix two pipelines. Resume it with the \
+         build that submitted it, or submit the study under a new `name` to compute it \
+         with this build (or set the changed settings in its `[pipeline]` table)"
+    )
+}
+
 async fn study_row<'e, E>(ex: E, name: &str, columns: &str) -> Result<sqlx::sqlite::SqliteRow>
 where
     E: sqlx::SqliteExecutor<'e>,

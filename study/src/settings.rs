@@ -4,6 +4,8 @@
 //! field and its value. The coordinator stores these inside the normalized spec, so a
 //! changed setting is a different study.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -548,20 +550,75 @@ pub fn setting_names() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The default `[pipeline]` settings as JSON: what [`schema_fingerprint`] hashes, and
+/// what the coordinator stores with a study to name the defaults a later build changed.
+pub fn defaults_json() -> String {
+    serde_json::to_string(&PipelineSettings::default()).expect("settings serialize")
+}
+
 /// The settings' field names, sorted and comma-separated, then `defaults=` and the
 /// first 16 hex digits of the SHA-256 of the defaults as JSON: what a worker announces
 /// at registration so that a worker built with other settings, or with other default
 /// values (a spec leaves most of them out), is refused up front instead of computing
 /// other numbers for the same spec.
 pub fn schema_fingerprint() -> String {
+    fingerprint_of(&defaults_json())
+}
+
+/// [`schema_fingerprint`] of the defaults `defaults` (JSON of a settings object).
+pub fn fingerprint_of(defaults: &str) -> String {
     use sha2::{Digest, Sha256};
-    let mut names = setting_names();
+    let mut names: Vec<String> = serde_json::from_str::<Value>(defaults)
+        .ok()
+        .and_then(|v| v.as_object().map(|o| o.keys().cloned().collect()))
+        .unwrap_or_default();
     names.sort();
-    let defaults = serde_json::to_string(&PipelineSettings::default()).expect("settings serialize");
     let hash = Sha256::digest(defaults.as_bytes());
     let hex: String = hash.iter().take(8).map(|b| format!("{b:02x}")).collect();
     names.push(format!("defaults={hex}"));
     names.join(",")
+}
+
+/// The settings whose defaults differ between two [`defaults_json`]s, as
+/// `name: stored → ours` (nested tables dotted, e.g. `tracker.knee_position_sd_m`;
+/// a setting only one side has shows `absent`).
+pub fn defaults_diff(stored: &str, ours: &str) -> Vec<String> {
+    fn flat(prefix: &str, v: &Value, out: &mut BTreeMap<String, String>) {
+        match v.as_object() {
+            Some(o) => {
+                for (k, x) in o {
+                    let name = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    flat(&name, x, out);
+                }
+            }
+            None => {
+                out.insert(prefix.to_string(), v.to_string());
+            }
+        }
+    }
+    let parse = |s: &str| {
+        let mut m = BTreeMap::new();
+        if let Ok(v) = serde_json::from_str::<Value>(s) {
+            flat("", &v, &mut m);
+        }
+        m
+    };
+    let (a, b) = (parse(stored), parse(ours));
+    let names: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    names
+        .into_iter()
+        .filter(|n| a.get(*n) != b.get(*n))
+        .map(|n| {
+            let get = |m: &BTreeMap<String, String>| {
+                m.get(n).cloned().unwrap_or_else(|| "absent".to_string())
+            };
+            format!("{n}: {} → {}", get(&a), get(&b))
+        })
+        .collect()
 }
 
 fn positive(field: &str, v: f64) -> Result<()> {

@@ -723,3 +723,75 @@ async fn oversized_studies_are_refused_with_the_limit_named() {
     assert!(q.status(None).await.unwrap().is_empty(), "nothing stored");
     c.shutdown().await;
 }
+
+/// A study submitted by a build of other pipeline defaults (here: another default
+/// `filter_cutoff_hz`) keeps its done jobs, but this build neither resumes, leases nor
+/// extends it, and the refusal names the changed default; the submitting build goes on.
+#[tokio::test]
+async fn a_study_of_other_pipeline_defaults_is_not_resumed() {
+    use i2s_coordinator::queue::Queue;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("builds.db");
+    let mut older: serde_json::Value =
+        serde_json::from_str(&i2s_study::settings::defaults_json()).unwrap();
+    older["filter_cutoff_hz"] = serde_json::json!(6.0);
+    let old_cfg = QueueConfig {
+        pipeline_defaults: older.to_string(),
+        ..test_queue_config()
+    };
+    let prep = || {
+        i2s_coordinator::spec::prepare(
+            &monte_carlo_spec("builds", 4, ""),
+            "test.toml",
+            &BTreeMap::from([("trial.bin".to_string(), b"t".to_vec())]),
+        )
+        .unwrap()
+    };
+    let done = |q: &Queue| {
+        let q = q.clone();
+        async move {
+            q.export("builds", false)
+                .await
+                .unwrap()
+                .iter()
+                .filter(|r| r.status == JobState::Done)
+                .count()
+        }
+    };
+    let q = Queue::open(&db, old_cfg.clone()).await.unwrap();
+    assert!(q.submit(prep()).await.unwrap().created);
+    q.register_worker("w", "w", 1, vec![]).await.unwrap();
+    let jobs = q.lease("w", 1).await.unwrap();
+    assert_eq!(jobs.len(), 1, "the baseline");
+    let res = StoredResult {
+        metrics: BTreeMap::from([("u0".to_string(), 0.5)]),
+        ..Default::default()
+    };
+    q.complete("w", vec![(jobs[0].key, res)]).await.unwrap();
+    assert_eq!(done(&q).await, 1);
+    drop(q);
+
+    // This build: refused with the setting named, nothing leased or added, nothing lost.
+    let q = Queue::open(&db, test_queue_config()).await.unwrap();
+    let e = q.submit(prep()).await.unwrap_err().to_string();
+    assert!(
+        e.contains("`builds`") && e.contains("filter_cutoff_hz: 6.0 → 5.0") && e.contains("kept"),
+        "{e}"
+    );
+    q.register_worker("w2", "w2", 1, vec![]).await.unwrap();
+    assert!(q.lease("w2", 4).await.unwrap().is_empty(), "leased");
+    let e = q.extend("builds", 8).await.unwrap_err().to_string();
+    assert!(
+        e.contains("filter_cutoff_hz") && e.contains("extended"),
+        "{e}"
+    );
+    assert_eq!(q.export("builds", false).await.unwrap().len(), 5);
+    assert_eq!(done(&q).await, 1);
+    drop(q);
+
+    // The build that submitted it resumes it.
+    let q = Queue::open(&db, old_cfg).await.unwrap();
+    assert!(!q.submit(prep()).await.unwrap().created);
+    q.register_worker("w", "w", 1, vec![]).await.unwrap();
+    assert_eq!(q.lease("w", 4).await.unwrap().len(), 4);
+}
