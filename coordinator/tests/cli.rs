@@ -166,3 +166,29 @@ fn systematic_axes_with_unknown_values_are_refused() {
         assert!(!dir.path().join("q.db").exists(), "database written");
     }
 }
+
+/// A sensors' source low-pass that cannot exist at the trial's marker rate (at or above
+/// half of it) is refused at submission with the trial, the setting and the rate named,
+/// instead of being silently replaced by the filtered reference.
+#[test]
+fn a_source_cutoff_above_nyquist_is_refused_at_submission() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/gait/overground_pig_fullbody.c3d"),
+        dir.path().join("walk.c3d"),
+    )
+    .unwrap();
+    let text = format!("{GOOD}[pipeline]\nimu_source_cutoff_hz = 80.0\n");
+    let (ok, err) = run_with(dir.path(), &text);
+    assert!(!ok, "accepted a source cut-off above Nyquist");
+    for n in [
+        "trials[0]",
+        "walk.c3d",
+        "imu_source_cutoff_hz",
+        "80",
+        "marker rate (100 Hz)",
+    ] {
+        assert!(err.contains(n), "message lacks {n:?}: {err}");
+    }
+    assert!(!dir.path().join("q.db").exists(), "database written");
+}

@@ -169,7 +169,7 @@ pub fn check_tracking(
         seed,
         sensors: tracked.sensors.clone(),
         imu_rate_hz: setup.rate_at(rate),
-        source_cutoff_hz: i2s_biomech::tracking::pipeline::source_cutoff(&setup, rate),
+        source_cutoff_hz: i2s_biomech::tracking::pipeline::source_cutoff(&setup, rate)?,
         trunk: tracked.trunk.describe().into(),
         dofs,
         against_markers,

@@ -209,8 +209,9 @@ pub struct PipelineSettings {
     /// A sensor on the HAT when the trial measures the trunk (else the trunk model).
     pub imu_trunk_sensor: bool,
     /// Low-pass of the raw IK that drives the virtual sensors, Hz (default 8); 0 = the
-    /// filtered reference itself, else above `filter_cutoff_hz`
-    /// (`i2s_biomech::tracking::pipeline::ImuSetup::source_cutoff_hz`).
+    /// filtered reference itself, else above `filter_cutoff_hz` and below half each
+    /// trial's marker rate (checked at submission;
+    /// `i2s_biomech::tracking::pipeline::ImuSetup::source_cutoff_hz`).
     pub imu_source_cutoff_hz: f64,
     /// The tracker (`[pipeline.tracker]`; `i2s_biomech::tracking` module doc).
     pub tracker: i2s_biomech::tracking::TrackerSettings,

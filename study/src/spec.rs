@@ -443,6 +443,10 @@ pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
             &settings.trial_options(),
         )
         .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?;
+        // The sensors' source low-pass must exist at this trial's marker rate.
+        let imu = settings.imu_setup(i2s_biomech::imu::Configuration::Anterior);
+        i2s_biomech::tracking::pipeline::source_cutoff(&imu, trial.marker_rate_hz)
+            .map_err(|e| Error::Spec(format!("trials[{k}]: {source}: [pipeline] {e}")))?;
         for choice in &choices {
             let s = crate::settings::PipelineSettings {
                 marker_set: choice.clone(),

@@ -35,8 +35,8 @@ pub struct ImuSetup {
     /// ([`SOURCE_CUTOFF_HZ`]); 0 = the filtered reference itself. A cut-off above
     /// `filter_cutoff_hz` lets the downstream filter of the track reproduce the
     /// reference's own filtering instead of low-passing twice (module doc of
-    /// [`crate::tracking`]: what each choice measured). Ignored at or above half the
-    /// marker rate.
+    /// [`crate::tracking`]: what each choice measured). Refused at or above half the
+    /// marker rate ([`source_cutoff`]).
     pub source_cutoff_hz: f64,
     /// The dynamics' contact model (the balanced trunk's stance frames).
     pub contact: crate::dynamics::contact::ContactSettings,
@@ -260,7 +260,7 @@ pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
 pub fn sensor_source(data: &TrialData, setup: &ImuSetup) -> Result<Vec<Vec<f64>>> {
     let rate = data.trial.marker_rate_hz;
     let ik = &data.reference.ik;
-    let cutoff = source_cutoff(setup, rate);
+    let cutoff = source_cutoff(setup, rate)?;
     if cutoff == 0.0 {
         return Ok(ik.q_filtered.clone());
     }
@@ -268,15 +268,25 @@ pub fn sensor_source(data: &TrialData, setup: &ImuSetup) -> Result<Vec<Vec<f64>>
 }
 
 /// The low-pass of the raw IK that drives the sensors at this marker rate, Hz: the
-/// setting when it lies above the downstream filter and below half the marker rate,
-/// else 0 (the filtered reference itself).
-pub fn source_cutoff(setup: &ImuSetup, marker_rate_hz: f64) -> f64 {
+/// setting when it lies above the downstream filter, else 0 (the filtered reference
+/// itself). A setting above the downstream filter that is not below half the marker rate
+/// is refused, naming the setting and the rate: no such low-pass exists.
+pub fn source_cutoff(setup: &ImuSetup, marker_rate_hz: f64) -> Result<f64> {
     let c = setup.source_cutoff_hz;
-    if c > setup.ik.filter_cutoff_hz && c < 0.5 * marker_rate_hz {
-        c
-    } else {
-        0.0
+    if c <= setup.ik.filter_cutoff_hz {
+        return Ok(0.0);
     }
+    if c >= 0.5 * marker_rate_hz {
+        return Err(Error::setting(
+            "imu_source_cutoff_hz",
+            c,
+            format!(
+                "must lie below half the trial's marker rate ({marker_rate_hz} Hz); set it \
+                 lower, or 0 to drive the sensors with the filtered reference"
+            ),
+        ));
+    }
+    Ok(c)
 }
 
 /// Tracks and brings the result to the marker frames (a cubic spline when the IMU rate
