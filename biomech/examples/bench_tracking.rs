@@ -4,8 +4,9 @@
 //! reference for other machines, the IMU simulation and the dynamics alone. Best of
 //! `--reps` runs (default 3). One figure a line.
 //!
-//! `cargo run --release -p i2s-biomech --example bench_tracking [FILE.c3d] [--reps N]`
-//! (a GaitNormal_*.c3d of the thesis gets its subject: 62 kg, 1.73 m, plates at 12 Hz).
+//! `cargo run --release -p i2s-biomech --example bench_tracking [FILE.c3d] [--reps N]
+//! [--job]` (a GaitNormal_*.c3d of the thesis gets its subject: 62 kg, 1.73 m, plates at
+//! 12 Hz; `--job`: only the reference and the whole job, for timing builds side by side).
 use std::time::Instant;
 
 mod common;
@@ -28,6 +29,7 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .and_then(|v| v.parse().ok())
         .unwrap_or(3);
+    let job_only = args.iter().any(|a| a == "--job");
     let (s, data) = common::load(&path);
     let ds = DynamicsSettings::default();
     println!(
@@ -58,7 +60,7 @@ fn main() {
         ("rigid", JointModel::Rigid, knee),
         ("unconstrained", JointModel::Unconstrained, knee),
     ];
-    for trunk in [false, true] {
+    for trunk in [false, true].into_iter().filter(|_| !job_only) {
         for (jn, jm, kp) in joints {
             for smoother in [false, true] {
                 let mut setup = ImuSetup::new(Configuration::Anterior, &s.ik);
@@ -85,7 +87,7 @@ fn main() {
             }
         }
     }
-    {
+    if !job_only {
         let setup = ImuSetup::new(Configuration::Anterior, &s.ik);
         let t = simulate_and_track(&data, &setup, &[], 1).unwrap();
         let d = data.solve(&t.q_filtered, &ds).unwrap();

@@ -28,7 +28,7 @@
 
 use nalgebra::{DVector, Vector3};
 
-use super::program::{actuator_direction, ContactInput, FrictionModel};
+use super::program::{actuator_direction, ContactInput, FrameProblem, FrictionModel};
 
 /// Least certified distance of the demanded root wrench from the achievable ones, in
 /// body weights (forces) and body weight × height (moments).
@@ -76,6 +76,44 @@ fn sign(x: f64) -> f64 {
     } else {
         0.0
     }
+}
+
+/// Whether `y` (one entry per row of the program `pr`, no residuals) is a Farkas
+/// certificate of its infeasibility: with every actuator in its bounded set,
+///
+/// `g(y) = yᵀd − Σ_c σ_c(N_c J_cᵀ y) − Σ_m F0_m max(0, R_m·y) > MARGIN ‖S⁻¹y‖`
+///
+/// (`σ_c` as for the root rows, muscles `0 ≤ a_m ≤ 1`). The lumbar actuators are free,
+/// so `y` is taken as 0 on their rows. `scales` are the rows' `S_k`. Exact and cheap
+/// (microseconds): it checks a candidate `y` from elsewhere (a solver's dual ray) on the
+/// program itself. Nothing is certified without the contact cap.
+pub fn farkas_holds(pr: &FrameProblem, y: &[f64], scales: &[f64]) -> bool {
+    if !pr.contact_upper_bound || pr.residual.is_some() || y.len() != pr.d.len() {
+        return false;
+    }
+    let mut y = y.to_vec();
+    for &l in &pr.lumbar {
+        y[l] = 0.0;
+    }
+    let mut g: f64 = y.iter().zip(pr.d.iter()).map(|(a, b)| a * b).sum();
+    for c in pr.contacts {
+        let mut w = Vector3::zeros();
+        for &k in &c.cols {
+            w += c.jacobian.column(k) * (c.strength * y[k]);
+        }
+        g -= w.dot(&maximiser(&w, pr.friction, pr.mu));
+    }
+    for (m, cols) in pr.muscle_cols.iter().enumerate() {
+        let a: f64 = cols.iter().map(|&k| pr.moment_arms[(m, k)] * y[k]).sum();
+        g -= pr.f0[m] * a.max(0.0);
+    }
+    let ny = y
+        .iter()
+        .zip(scales)
+        .map(|(a, s)| (a / s).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    ny > 0.0 && g > MARGIN * ny
 }
 
 /// Whether the root rows `d_r = d[root]` provably cannot be produced by the contacts

@@ -338,16 +338,13 @@ impl<'a> FrameSolver<'a> {
             .iter()
             .map(|c| inverse::chain_columns(model, c.body))
             .collect();
-        // The certificate's scales: 1/BW on slides, 1/(BW·height) on hinges.
-        let root = pelvis_coords
-            .iter()
-            .map(|&k| match model.coords[k].kind {
-                crate::model::JointKind::Slide => (k, 1.0 / subject.body_weight()),
-                crate::model::JointKind::Hinge => {
-                    (k, 1.0 / (subject.body_weight() * subject.height_m))
-                }
-            })
-            .collect();
+        // The certificates' scales: 1/BW on slides, 1/(BW·height) on hinges.
+        let scale = |k: usize| match model.coords[k].kind {
+            crate::model::JointKind::Slide => 1.0 / subject.body_weight(),
+            crate::model::JointKind::Hinge => 1.0 / (subject.body_weight() * subject.height_m),
+        };
+        let root = pelvis_coords.iter().map(|&k| (k, scale(k))).collect();
+        let scales = (0..model.nq()).map(scale).collect();
         Ok(FrameSolver {
             model,
             muscles,
@@ -363,6 +360,7 @@ impl<'a> FrameSolver<'a> {
                 let mut r =
                     Recruiter::with_native(settings.recruit.solver == RecruitmentSolver::Native);
                 r.root = root;
+                r.scales = scales;
                 r
             },
             compute_reactions: false,

@@ -340,8 +340,18 @@ pub struct Recruiter {
     /// program without residual actuators infeasible from its root rows and skip its
     /// solution ([`super::certificate`]); empty = never.
     pub root: Vec<(usize, f64)>,
+    /// The scales of every row (nq; the root's as in `root`, 1/BW on slides and
+    /// 1/(BW·height) on hinges), for the whole program's certificate from its p = 2
+    /// twin ([`Recruiter::certified_by_twin`]); empty = never.
+    pub scales: Vec<f64>,
     /// Programs so proved infeasible (not solved, not handed to Clarabel).
     pub certified_infeasible: usize,
+    /// Of those, proved from the program's p = 2 twin.
+    pub certified_by_twin: usize,
+    /// The last first program (without residuals) had no solution: the next one likely
+    /// has none either (residual frames come in runs), so its certificates are tried
+    /// before the native solver, which stalls on such a program.
+    after_infeasible: bool,
     /// Tests: Clarabel with tight tolerances ([`reference_settings`]), the reference the
     /// native solver is compared with.
     #[cfg(test)]
@@ -396,9 +406,59 @@ impl Recruiter {
         }
     }
 
+    /// Whether the program `pr` (p = 3, no residuals) is proved infeasible by its twin
+    /// with p = 2: the same constraints, so the same feasible set, but a diagonal
+    /// quadratic objective and no power cones (about a quarter of Clarabel's time on the
+    /// bundled walk's infeasible frames). The twin's infeasibility certificate (the
+    /// equality rows' dual ray) is then checked exactly on `pr` as a Farkas certificate
+    /// with [`super::certificate::MARGIN`] ([`super::certificate::farkas_holds`]), so
+    /// Clarabel would have found `pr` infeasible as well. A fresh solver each time:
+    /// the cache of `pr`'s own solvers stays as it would be without the twin.
+    fn certified_by_twin(&mut self, pr: &FrameProblem) -> bool {
+        if self.scales.is_empty() || pr.exponent != 3 || pr.residual.is_some() {
+            return false;
+        }
+        let twin = FrameProblem {
+            exponent: 2,
+            ..pr.clone()
+        };
+        let shape = Shape::of(&twin);
+        let built = build(&twin, &shape);
+        let Ok(mut solver) = DefaultSolver::new(
+            &built.p,
+            &built.q,
+            &built.a,
+            &built.b,
+            &built.cones,
+            settings(),
+        ) else {
+            return false;
+        };
+        solver.solve();
+        if solver.solution.status != SolverStatus::PrimalInfeasible {
+            return false;
+        }
+        // Clarabel's ray z has bᵀz < 0 for b − Ax ∈ K; the Farkas direction is −z.
+        let y: Vec<f64> = solver.solution.z[..shape.nq].iter().map(|z| -z).collect();
+        let ok = super::certificate::farkas_holds(pr, &y, &self.scales);
+        if ok {
+            self.certified_infeasible += 1;
+            self.certified_by_twin += 1;
+        }
+        ok
+    }
+
     /// Solve one frame program: natively first if [`Recruiter::native`], else (or when
     /// that does not converge) with Clarabel.
     pub fn solve(&mut self, pr: &FrameProblem) -> RecruitSolution {
+        let out = self.solve_program(pr);
+        if pr.residual.is_none() {
+            self.after_infeasible = !out.ok();
+        }
+        out
+    }
+
+    fn solve_program(&mut self, pr: &FrameProblem) -> RecruitSolution {
         let t = Instant::now();
         // A short search first (microseconds: most residual frames are certified here),
         // the long one only when the native solver has failed, instead of Clarabel's
@@ -422,6 +482,11 @@ impl Recruiter {
             ok
         };
         if certify(self, super::certificate::QUICK_ITERATIONS) {
+            return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
+        }
+        // After an infeasible frame: the long searches before the native solver.
+        let early = self.native && self.after_infeasible && pr.residual.is_none();
+        if early && (certify(self, super::certificate::ITERATIONS) || self.certified_by_twin(pr)) {
             return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
         }
         if self.native {
@@ -466,7 +531,10 @@ impl Recruiter {
                 }
                 Err(e) => {
                     self.last_native_failure = Some(e);
-                    if certify(self, super::certificate::ITERATIONS) {
+                    if !early
+                        && (certify(self, super::certificate::ITERATIONS)
+                            || self.certified_by_twin(pr))
+                    {
                         return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
                     }
                     self.native_fallbacks += 1;

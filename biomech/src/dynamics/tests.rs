@@ -883,7 +883,14 @@ fn dorsiflexed_stance_keeps_the_vertical_force() {
 #[test]
 fn certified_frames_are_solved_exactly_as_without_the_certificate() {
     let r = real_trial();
-    for friction in [FrictionModel::Cone, FrictionModel::Actuators] {
+    // The muscles at their strength, and at a fifth of it: then most residual frames lack
+    // muscle, not contact, and only the whole program's certificate (from its p = 2
+    // twin) proves them (the first 150 frames).
+    for (friction, weak) in [
+        (FrictionModel::Cone, false),
+        (FrictionModel::Actuators, false),
+        (FrictionModel::Cone, true),
+    ] {
         let s = crate::dynamics::DynamicsSettings::recruitment(friction, 3);
         let spline = TrajectorySpline::new(r.q, r.rate);
         let ex = super::progression_direction(r.model, r.q);
@@ -892,8 +899,15 @@ fn certified_frames_are_solved_exactly_as_without_the_certificate() {
         with.arm_loads = r.arms.cloned();
         without.arm_loads = r.arms.cloned();
         without.recruiter.root.clear();
+        without.recruiter.scales.clear();
+        if weak {
+            for f in with.f0.iter_mut().chain(without.f0.iter_mut()) {
+                *f *= 0.2;
+            }
+        }
+        let frames = if weak { 150 } else { r.q.len() };
         let mut residual_frames = 0;
-        for i in 0..r.q.len() {
+        for i in 0..frames {
             let st = spline.state(i);
             let a = with.solve_state(i, 0.0, &st, &ex);
             let b = without.solve_state(i, 0.0, &st, &ex);
@@ -914,12 +928,20 @@ fn certified_frames_are_solved_exactly_as_without_the_certificate() {
             );
         }
         let certified = with.certified_infeasible();
-        println!("{friction:?}: {certified} of {residual_frames} residual frames certified");
+        let twin = with.recruiter.certified_by_twin;
+        println!(
+            "{friction:?}{}: {certified} of {residual_frames} residual frames certified, \
+             {twin} by the p = 2 twin",
+            if weak { ", muscles at 20 %" } else { "" }
+        );
         assert_eq!(without.certified_infeasible(), 0);
         assert!(
             certified * 2 > residual_frames,
             "{certified} of {residual_frames}"
         );
         assert!(with.native_counts().1 < without.native_counts().1);
+        if weak {
+            assert!(twin * 4 > residual_frames, "{twin} of {residual_frames}");
+        }
     }
 }
