@@ -303,6 +303,9 @@ pub struct Queue {
     tx: mpsc::Sender<Cmd>,
     read: SqlitePool,
     path: String,
+    /// Fingerprint of [`QueueConfig::pipeline_defaults`]: the pipeline this coordinator
+    /// stores studies with and its workers must announce.
+    schema: Arc<str>,
 }
 
 fn options(path: &Path) -> SqliteConnectOptions {
@@ -482,6 +485,7 @@ impl Queue {
             tx,
             read,
             path: path.display().to_string(),
+            schema: schema_here.as_str().into(),
         };
         if max_db.is_some() {
             q.set_max_db_bytes(max_db).await?;
@@ -518,6 +522,11 @@ impl Queue {
     /// Path of the database file.
     pub fn path(&self) -> &str {
         &self.path
+    }
+
+    /// The pipeline settings' fingerprint of this coordinator ([`QueueConfig::pipeline_defaults`]).
+    pub fn pipeline_schema(&self) -> &str {
+        &self.schema
     }
 
     async fn call<T>(&self, make: impl FnOnce(Reply<T>) -> Cmd) -> Result<T> {

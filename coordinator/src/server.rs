@@ -250,7 +250,7 @@ impl Coordinator for Service {
             ))
             .into());
         }
-        let ours = i2s_study::settings::schema_fingerprint();
+        let ours = self.queue.pipeline_schema();
         if r.pipeline_schema.is_empty() {
             return Err(Error::Protocol(format!(
                 "worker `{}` sent no pipeline_schema: a worker must announce the pipeline \

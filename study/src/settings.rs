@@ -543,14 +543,6 @@ pub fn job_settings(
     Ok(s)
 }
 
-/// The `[pipeline]` settings' names, sorted.
-pub fn setting_names() -> Vec<String> {
-    let v = serde_json::to_value(PipelineSettings::default()).expect("settings serialize");
-    v.as_object()
-        .map(|o| o.keys().cloned().collect())
-        .unwrap_or_default()
-}
-
 /// The default `[pipeline]` settings as JSON: what [`schema_fingerprint`] hashes, and
 /// what the coordinator stores with a study to name the defaults a later build changed.
 pub fn defaults_json() -> String {

@@ -428,6 +428,7 @@ pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
         choices.push(settings.marker_set.clone());
     }
     let set_file = p.inputs.iter().find(|i| i.role == "marker_set");
+    let imu = settings.imu_setup(i2s_biomech::imu::Configuration::Anterior);
     let mut notes = Vec::new();
     for (k, (blob, path)) in p
         .inputs
@@ -444,7 +445,6 @@ pub fn check_trials(p: &PreparedStudy) -> Result<Vec<String>> {
         )
         .map_err(|e| Error::Spec(format!("trials[{k}]: {e}")))?;
         // The sensors' source low-pass must exist at this trial's marker rate.
-        let imu = settings.imu_setup(i2s_biomech::imu::Configuration::Anterior);
         i2s_biomech::tracking::pipeline::source_cutoff(&imu, trial.marker_rate_hz)
             .map_err(|e| Error::Spec(format!("trials[{k}]: {source}: [pipeline] {e}")))?;
         for choice in &choices {

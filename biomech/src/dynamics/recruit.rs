@@ -458,35 +458,42 @@ impl Recruiter {
         out
     }
 
+    /// Whether the root rows prove `pr` infeasible within `iterations` Frank–Wolfe steps
+    /// ([`super::certificate::root_infeasible`]; native path, no residuals).
+    fn root_certified(&mut self, pr: &FrameProblem, iterations: usize) -> bool {
+        let ok = self.native
+            && pr.residual.is_none()
+            && !self.root.is_empty()
+            && super::certificate::root_infeasible(
+                pr.d,
+                pr.contacts,
+                &self.root,
+                pr.friction,
+                pr.mu,
+                pr.contact_upper_bound,
+                iterations,
+            );
+        if ok {
+            self.certified_infeasible += 1;
+        }
+        ok
+    }
+
+    /// The long searches: the root rows at length, then the p = 2 twin.
+    fn proved_infeasible(&mut self, pr: &FrameProblem) -> bool {
+        self.root_certified(pr, super::certificate::ITERATIONS) || self.certified_by_twin(pr)
+    }
+
     fn solve_program(&mut self, pr: &FrameProblem) -> RecruitSolution {
         let t = Instant::now();
-        // A short search first (microseconds: most residual frames are certified here),
-        // the long one only when the native solver has failed, instead of Clarabel's
-        // certificate.
-        let certify = |me: &mut Self, iterations: usize| {
-            let ok = me.native
-                && pr.residual.is_none()
-                && !me.root.is_empty()
-                && super::certificate::root_infeasible(
-                    pr.d,
-                    pr.contacts,
-                    &me.root,
-                    pr.friction,
-                    pr.mu,
-                    pr.contact_upper_bound,
-                    iterations,
-                );
-            if ok {
-                me.certified_infeasible += 1;
-            }
-            ok
-        };
-        if certify(self, super::certificate::QUICK_ITERATIONS) {
+        // A short search first (microseconds: most residual frames are certified here);
+        // the long ones (instead of Clarabel's certificate) after an infeasible frame
+        // before the native solver, else only when the native solver has failed.
+        if self.root_certified(pr, super::certificate::QUICK_ITERATIONS) {
             return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
         }
-        // After an infeasible frame: the long searches before the native solver.
         let early = self.native && self.after_infeasible && pr.residual.is_none();
-        if early && (certify(self, super::certificate::ITERATIONS) || self.certified_by_twin(pr)) {
+        if early && self.proved_infeasible(pr) {
             return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
         }
         if self.native {
@@ -531,10 +538,7 @@ impl Recruiter {
                 }
                 Err(e) => {
                     self.last_native_failure = Some(e);
-                    if !early
-                        && (certify(self, super::certificate::ITERATIONS)
-                            || self.certified_by_twin(pr))
-                    {
+                    if !early && self.proved_infeasible(pr) {
                         return RecruitSolution::certified_infeasible(t.elapsed().as_secs_f64());
                     }
                     self.native_fallbacks += 1;
