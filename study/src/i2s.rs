@@ -605,7 +605,7 @@ mod tests {
     ///   configurations, for Fx at the anterior pelvis and the lateral thigh and shank,
     ///   and for My at the thigh and shank in both configurations;
     /// - at the anterior foot θ_seg matters more for Fy (a dorsal sensor's θ_seg is a
-    ///   subtalar eversion error);
+    ///   subtalar eversion error; by at least .02 only);
     /// - the pelvis gives nearly the same mean r (within .03) in both configurations.
     ///
     /// The cells that do not hold here (My at the pelvis, and near-ties) are printed, not
@@ -687,14 +687,17 @@ mod tests {
                 .unwrap()
         };
         let comp = |n: &str| comps.iter().position(|&c| c == n).unwrap();
-        let dominates = |mount: &str, config: Configuration, c: &str, lat: bool| {
+        let dominates_by = |mount: &str, config: Configuration, c: &str, lat: bool, by: f64| {
             let (rs, rl, _) = stats(group(mount, config), comp(c));
             let (big, small) = if lat { (rl, rs) } else { (rs, rl) };
             assert!(
-                big > small + 0.1,
+                big > small + by,
                 "{mount} {config:?} {c}: θ_{} should explain e_R more (r {big:.3} against {small:.3})",
                 if lat { "lat" } else { "seg" }
             );
+        };
+        let dominates = |mount: &str, config: Configuration, c: &str, lat: bool| {
+            dominates_by(mount, config, c, lat, 0.1)
         };
         use Configuration::{Anterior, Lateral};
         for config in [Anterior, Lateral] {
@@ -708,7 +711,10 @@ mod tests {
         dominates("pelvis", Anterior, "fx", true);
         dominates("thigh_r", Lateral, "fx", true);
         dominates("shank_r", Lateral, "fx", true);
-        dominates("foot_r", Anterior, "fy", false);
+        // By less with the rest threshold, rolling-foot hold and range margin of the
+        // tracking module doc: .52 against .48 here (.57 against .44 before them), .506
+        // against .458 on the full systematic grid (README "I2S studies").
+        dominates_by("foot_r", Anterior, "fy", false, 0.02);
         let (a, l) = (group("pelvis", Anterior), group("pelvis", Lateral));
         for c in ["fx", "fz", "my"] {
             let k = comp(c);

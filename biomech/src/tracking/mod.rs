@@ -123,42 +123,78 @@
 //! | first defaults | 9.4° / 4.9° / 3.7° (up to 37°) | .82 | 3 | – |
 //! | acc 0.3, heading 0.1, 2 passes | 3.9° / 3.0° / 0.9° | .98 | 0 | 10 of 26 |
 //! | … gyro 0.2, contact 0.02 m/s and 2 cm | 3.1° / 2.8° / 0.7° | .985 | 0 | 12 of 26 |
-//! | … soft joints 0.1 rad, projected (the defaults) | | | | 21 of 26 |
+//! | … soft joints 0.1 rad, projected | | | | 21 of 26 |
+//! | … rest below 1.5 rad/s, rolling foot held loosely, ranges 2° wide (the defaults; "Foot contact") | | .994 (all 100) | 0 | 22 of 26 |
 //!
 //! ("systematic findings": of the 26 cells of thesis tables 4.7/4.8 the I2S issue names,
 //! those where the dominant angle, θ_seg or θ_lat, is the thesis'; a 201-job grid with 6°
-//! steps.) Error-free, every hip, knee, ankle and subtalar DoF stays under 1° on the
-//! bundled walk and the thesis' three (worst 0.94°), and the GRF follows the
+//! steps, the last row the full 1,352-job study, where one of the 22 is a tie.)
+//! Error-free, every hip, knee, ankle and subtalar DoF stays under 0.6° on the bundled
+//! walk and the thesis' three (worst 0.59°; "Foot contact"), and the GRF follows the
 //! marker-based prediction better than with the first defaults (bundled r Fz .993
 //! against .992, My .982 against .973). A one-step Huber down-weighting of outlying rows
 //! was measured too: it helps the overconfident filter (r Fz .82 → .92) but does nothing
 //! at these deviations, so it is not kept.
 //!
 //! **Foot contact** (thesis §4.1.2): while the foot's own sensor says it rests
-//! (`‖y_ω‖ < contact_gyro_max` = 1 rad/s and `|‖y_a‖ − g| < contact_acc_max` = 2 m/s² for
-//! at least 4 samples in a row), a point of the foot gets zero-velocity (sd 0.02 m/s) and
+//! (`‖y_ω‖ < contact_gyro_max` = 1.5 rad/s and `|‖y_a‖ − g| < contact_acc_max` = 2 m/s²
+//! for at least 4 samples in a row), a point of the foot gets zero-velocity and
 //! ground-height (sd 2 cm, `z = ground_height_m`) virtual measurements. Which point:
 //! `contact_points` = `centre` (default: the centroid of heel, 1st and 5th metatarsal
-//! heads) or `heel_and_metatarsals` (the thesis' three points). The three
-//! points fought the reference: in the bundled walk's marker-based kinematics the
-//! detected stance feet are 1–2 cm off flat and move at 2–14 cm/s, and holding all three
-//! still and on the floor cost up to 2.9° of hip rotation on the thesis' walk 3; the
-//! centroid keeps every DoF under 1° there. The point is held firmly: with the first,
-//! tight gyroscope noise a loose hold (0.2 m/s, 5 cm) had measured better against the
-//! marker-based prediction (whose feet slide 2–14 cm/s in stance), but against a
-//! misplaced thigh sensor it let the stance foot slide sideways by 0.1–0.2 m/s, which
-//! the dynamics' contact model (full strength below 0.1 m/s) turns into a lost push-off
-//! (`i2s_probe` example, 12° θ_seg on the right thigh). With the gyroscope noise above,
-//! the firm hold measures as well against the marker-based prediction (bundled r Fy
-//! .931, Mx .867) and the foot stays put. A moving foot is kept off the floor (`floor`):
-//! a point the prediction puts under it gets the height row alone. Without it, 30 of
-//! 100 Monte Carlo ±12° tracks of the thesis' walk 1 (few resting samples) sank a foot
-//! 5 cm under the floor in a tenth of the samples and counted as diverged; with it none.
-//! Error-free it costs 0.15° of left hip rotation there (1.09° worst, the one DoF above
-//! 1° on the four walks).
+//! heads) or `heel_and_metatarsals` (the thesis' three points). The three points fought
+//! the reference: in the bundled walk's marker-based kinematics the detected stance
+//! feet are 1–2 cm off flat and move at 2–14 cm/s, and holding all three still and on
+//! the floor cost up to 2.9° of hip rotation on the thesis' walk 3; the centroid keeps
+//! every DoF under 1° there.
+//!
+//! *How firmly*: the zero-velocity rows' sd is `contact_velocity_sd + contact_lever_m·‖y_ω‖`
+//! (0.02 m/s + 0.2 m × the foot sensor's rate). A resting foot still rolls: over the heel
+//! after heel strike, over the metatarsal heads before toe-off, and the centroid, 8–9 cm
+//! from either, then moves at ω·ℓ. Holding it still at every rate below the threshold
+//! made the track turn the leg about its long axis to keep it there: with a flat 0.02 m/s
+//! and a 1 rad/s threshold hip rotation was off by a constant 0.4–1.06° on the four
+//! walks, the worst DoF everywhere, and it stayed with the sensor noise off. In the
+//! rest samples the reference's feet move (`contact_slip` example: noise-free sensors on
+//! the sensors' source): with the 1 rad/s threshold at 3–5 cm/s rms at the centroid and
+//! 2–3 cm/s at the slowest of the three points, with 1.5 rad/s at 3–7 and 2.4–4.4 cm/s
+//! over 12–70 % more samples, so no single point is still either.
+//! With the rate-dependent sd the foot is held as firmly as before when it is flat (ω
+//! ≈ 0: 0.02 m/s; a misplaced thigh sensor must not let a flat stance foot slide, see
+//! below) and loosely while it rolls (1 rad/s: 0.22 m/s), which also allows the more
+//! liberal rest threshold the thesis credits for its robustness (1.5 rad/s; 2 and 3
+//! rad/s measured worse). Error-free, MTi-1 noise, seed 1, the four walks × two
+//! configurations (`coordinator check-tracking`), worst joint RMSE and the largest δr of
+//! Fy / Mx / Mz against the marker-based prediction:
+//!
+//! | rest threshold, lever, range margin | worst DoF | δr Fy / Mx / Mz |
+//! |---|---|---|
+//! | 1 rad/s, 0, 0 (before) | 1.06° | .026 / .032 / .029 |
+//! | 1 rad/s, 0.1 m, 2° | 0.67° | .026 / .028 / .033 |
+//! | 1.5 rad/s, 0.1 m, 2° | 0.96° | .018 / .028 / .027 |
+//! | 1.5 rad/s, 0.2 m, 2° (the defaults) | 0.59° | .017 / .022 / .019 |
+//! | 1.5 rad/s, 0.3 m, 2° | 0.56° | .017 / .021 / .019 |
+//! | 2 rad/s, 0.2 m, 2° | 0.61° | .017 / .035 / .029 |
+//! | 3 rad/s, 0.2 m, 2° | 1.86° | .020 / .051 / .038 |
+//!
+//! Over seeds 1–8 the defaults' worst DoF is 0.50–0.63° and δr Mz at most .030.
+//!
+//! With the first, tight gyroscope noise a loose hold (0.2 m/s, 5 cm) had measured
+//! better against the marker-based prediction, but against a misplaced thigh sensor it
+//! let the stance foot slide sideways by 0.1–0.2 m/s, which the dynamics' contact model
+//! (full strength below 0.1 m/s) turns into a lost push-off (`i2s_probe` example, 12°
+//! θ_seg on the right thigh). A moving foot is kept off the floor (`floor`): a point the
+//! prediction puts under it gets the height row alone. Without it, 30 of 100 Monte Carlo
+//! ±12° tracks of the thesis' walk 1 (few resting samples) sank a foot 5 cm under the
+//! floor in a tenth of the samples and counted as diverged; with it none.
 //!
 //! **Range limits** (eq. 2.3): after every update the coordinates are clamped to the
-//! model's ranges.
+//! model's ranges, the rotational ones widened by `range_margin_deg` (2°). The
+//! marker-based IK holds the ranges exactly, but the motion the sensors see is low-passed
+//! (as a real one is smooth), and where the IK sat on a bound the filter overshoots it:
+//! the thesis' walks reach 20.3–21.2° of subtalar angle against the ±20° range. Clamped
+//! at 20°, the foot's sensor was followed by turning the whole leg, and the left hip
+//! rotation of walks 1 and 2 (lateral) was off by −1.0° and −1.06°; with the 2° margin
+//! by −0.7° and −0.65° (before the contact change above; 1° of margin gave −0.77°).
 //!
 //! **Initialisation**: TRIAD (gravity from the accelerometer, north from the
 //! magnetometer) gives each sensor's orientation at the first sample; a Gauss–Newton
@@ -214,7 +250,6 @@ pub const TUNED_RATE_HZ: f64 = 100.0;
 struct RowVariances {
     /// Gyroscope (3), accelerometer (3) and heading rows of a sensor block.
     sensor: [f64; 7],
-    contact_velocity: f64,
     contact_height: f64,
     /// The soft joints' extra hinges and the knee slides.
     soft_hinge: f64,
@@ -232,7 +267,6 @@ impl RowVariances {
         );
         RowVariances {
             sensor: [g, g, g, a, a, a, h],
-            contact_velocity: v(settings.contact_velocity_sd),
             contact_height: v(settings.contact_height_sd),
             soft_hinge: match settings.joints {
                 JointModel::Soft { sd_rad } => v(sd_rad),
@@ -269,6 +303,10 @@ pub struct TrackerSettings {
     /// Contact virtual measurements: velocity sd (m/s), height sd (m), ground height (m).
     pub contact_velocity_sd: f64,
     pub contact_height_sd: f64,
+    /// Lever of the held point about the foot's rolling axis, m: the zero-velocity rows'
+    /// sd is `contact_velocity_sd + contact_lever_m·‖ω‖` with the foot sensor's rate ω
+    /// (module doc). 0: the same sd at every rate below `contact_gyro_max`.
+    pub contact_lever_m: f64,
     pub ground_height_m: f64,
     /// The knees and ankles: rigid hinges, soft (3 DoF with the extra ones held near 0),
     /// or unconstrained (3 free DoF, thesis §4.2.4).
@@ -277,6 +315,9 @@ pub struct TrackerSettings {
     pub contact_points: ContactPoints,
     /// Clamp coordinates to the model's ranges (eq. 2.3).
     pub range_limits: bool,
+    /// How far a rotational coordinate may pass its range before it is clamped, degrees
+    /// (module doc).
+    pub range_margin_deg: f64,
     /// Keep a moving foot off the floor: a point the prediction puts under it gets a
     /// height measurement (as a resting foot's, without the velocity rows).
     pub floor: bool,
@@ -323,15 +364,17 @@ impl Default for TrackerSettings {
             gyro_sd: 0.2,
             acc_sd: 0.3,
             heading_sd: 0.1,
-            contact_gyro_max: 1.0,
+            contact_gyro_max: 1.5,
             contact_acc_max: 2.0,
             contact_min_samples: 4,
             contact_velocity_sd: 0.02,
             contact_height_sd: 0.02,
+            contact_lever_m: 0.2,
             ground_height_m: 0.0,
             joints: JointModel::Soft { sd_rad: 0.1 },
             contact_points: ContactPoints::Centre,
             range_limits: true,
+            range_margin_deg: 2.0,
             project: true,
             floor: true,
             knee_position_sd_m: 0.01,
@@ -357,6 +400,22 @@ impl TrackerSettings {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::setting(f, v, "must be a positive number"));
             }
+        }
+        let m = self.range_margin_deg;
+        if !(m.is_finite() && (0.0..=30.0).contains(&m)) {
+            return Err(Error::setting(
+                "tracker.range_margin_deg",
+                m,
+                "must be 0 … 30 degrees",
+            ));
+        }
+        let l = self.contact_lever_m;
+        if !(l.is_finite() && l >= 0.0) {
+            return Err(Error::setting(
+                "tracker.contact_lever_m",
+                l,
+                "must be 0 or a positive number of metres",
+            ));
         }
         if !self.ground_height_m.is_finite() {
             return Err(Error::setting(
@@ -1255,6 +1314,21 @@ fn track_on(
             .unwrap_or_else(|| vec![false; ns]),
     ];
 
+    // The zero-velocity rows' sd per sample: `contact_velocity_sd` plus the foot's measured
+    // rate times `contact_lever_m` (a rolling foot moves the held point at ω·ℓ).
+    let rate_scale = signals.rate_hz / TUNED_RATE_HZ;
+    let contact_velocity_var: [Vec<f64>; 2] = ["foot_r", "foot_l"].map(|s| match foot_sensor(s) {
+        Some(i) => signals.gyro[i]
+            .iter()
+            .map(|w| {
+                let sd = settings.contact_velocity_sd
+                    + settings.contact_lever_m * Vector3::from(*w).norm();
+                sd * sd * rate_scale
+            })
+            .collect(),
+        None => vec![0.0; ns],
+    });
+
     let idx: Vec<usize> = (0..nq).filter(|&k| !locked[k]).collect();
     let n = idx.len();
     let ev = Evaluator::new(model, placements, idx.clone(), settings.contact_points)?;
@@ -1272,7 +1346,15 @@ fn track_on(
             }
         })
         .collect();
-    let (lo, hi) = model.bounds();
+    // The ranges, widened by `range_margin_deg` on the rotational coordinates.
+    let (mut lo, mut hi) = model.bounds();
+    let margin = settings.range_margin_deg.to_radians();
+    for (k, c) in model.coords.iter().enumerate() {
+        if c.kind == JointKind::Hinge {
+            lo[k] -= margin;
+            hi[k] += margin;
+        }
+    }
     let dt = 1.0 / signals.rate_hz;
 
     // Normalised measured field per sensor per sample.
@@ -1475,7 +1557,7 @@ fn track_on(
                 if resting {
                     for d in 0..3 {
                         r.push(-v[d]);
-                        var.push(noise.contact_velocity);
+                        var.push(contact_velocity_var[foot][k]);
                     }
                 }
                 r.push(
