@@ -37,8 +37,13 @@ pub fn status_line(s: &StudyInfo) -> String {
         ),
         _ => String::new(),
     };
+    let held = if s.held.is_some() {
+        " — not leased: stored by a build of other pipeline defaults"
+    } else {
+        ""
+    };
     format!(
-        "{} [{}] {}: {}/{} finished ({}), {:.1} jobs/s{eta}{idle}",
+        "{} [{}] {}: {}/{} finished ({}), {:.1} jobs/s{eta}{idle}{held}",
         s.name,
         s.kind,
         s.state,
@@ -52,6 +57,9 @@ pub fn status_line(s: &StudyInfo) -> String {
 /// Full status text: the line plus failures with their errors.
 pub fn status_text(s: &StudyInfo) -> String {
     let mut t = status_line(s);
+    if let Some(why) = &s.held {
+        t.push_str(&format!("\n  {why}"));
+    }
     for f in &s.failures {
         t.push_str(&format!(
             "\n  failed job {} after {} attempts: {}",

@@ -225,6 +225,9 @@ pub struct StudyInfo {
     /// Workers seen in the last [`WORKER_SEEN_S`] seconds that run this study's kind
     /// (declared it, or declared no kinds); `None` where not known (over gRPC).
     pub live_workers_for_kind: Option<u64>,
+    /// Why this build does not lease the open study's jobs: it was stored by a build of
+    /// other pipeline defaults (the changed ones named). `None`: leased as usual.
+    pub held: Option<String>,
 }
 
 /// A worker counts as live for status when it leased or heartbeat this recently, s.
@@ -306,6 +309,8 @@ pub struct Queue {
     /// Fingerprint of [`QueueConfig::pipeline_defaults`]: the pipeline this coordinator
     /// stores studies with and its workers must announce.
     schema: Arc<str>,
+    /// [`QueueConfig::pipeline_defaults`]: what a study's `held` reason compares with.
+    defaults: Arc<str>,
 }
 
 fn options(path: &Path) -> SqliteConnectOptions {
@@ -486,6 +491,7 @@ impl Queue {
             read,
             path: path.display().to_string(),
             schema: schema_here.as_str().into(),
+            defaults: defaults_here.as_str().into(),
         };
         if max_db.is_some() {
             q.set_max_db_bytes(max_db).await?;
@@ -661,7 +667,7 @@ impl Queue {
 
     /// Progress of one study by name, or of all studies.
     pub async fn status(&self, study: Option<&str>) -> Result<Vec<StudyInfo>> {
-        status(&self.read, study).await
+        status_against(&self.read, study, &self.defaults).await
     }
     /// Every job of a study, by index.
     pub async fn export(&self, study: &str, with_artifacts: bool) -> Result<Vec<ExportRow>> {
@@ -1934,11 +1940,22 @@ fn parse_metrics(s: Option<&str>) -> BTreeMap<String, Option<f64>> {
     serde_json::from_str::<BTreeMap<String, Option<f64>>>(s).unwrap_or_default()
 }
 
-/// Progress of studies, read from any pool (the coordinator's or a CLI's read-only one).
+/// Progress of studies, read from any pool (the coordinator's or a CLI's read-only one);
+/// `held` as this build's pipeline defaults see it.
 pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyInfo>> {
+    status_against(pool, study, &i2s_study::settings::defaults_json()).await
+}
+
+/// [`status`], with `held` against the pipeline defaults `defaults_here`.
+async fn status_against(
+    pool: &SqlitePool,
+    study: Option<&str>,
+    defaults_here: &str,
+) -> Result<Vec<StudyInfo>> {
+    let schema_here = i2s_study::settings::fingerprint_of(defaults_here);
     let rows = match study {
         Some(name) => {
-            let rows = sqlx::query("SELECT id, name, kind, state, priority, job_count, created_at FROM studies WHERE name = ?")
+            let rows = sqlx::query("SELECT id, name, kind, state, priority, job_count, created_at, pipeline_schema, pipeline_defaults FROM studies WHERE name = ?")
                 .bind(name)
                 .fetch_all(pool)
                 .await?;
@@ -1948,7 +1965,7 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
             rows
         }
         None => {
-            sqlx::query("SELECT id, name, kind, state, priority, job_count, created_at FROM studies ORDER BY id")
+            sqlx::query("SELECT id, name, kind, state, priority, job_count, created_at, pipeline_schema, pipeline_defaults FROM studies ORDER BY id")
                 .fetch_all(pool)
                 .await?
         }
@@ -2004,12 +2021,25 @@ pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyI
         .bind(&kind)
         .fetch_one(pool)
         .await?;
+        let state = StudyState::parse(&r.get::<String, _>(3))?;
+        let name: String = r.get(1);
+        let stored_schema: Option<String> = r.get(7);
+        let held = match stored_schema {
+            Some(stored) if state.is_open() && stored != schema_here => Some(other_pipeline(
+                &name,
+                r.get::<Option<String>, _>(8).as_deref(),
+                defaults_here,
+                "leased",
+            )),
+            _ => None,
+        };
         out.push(StudyInfo {
             live_workers_for_kind: Some(live as u64),
+            held,
             study_id: sid,
-            name: r.get(1),
+            name,
             kind: r.get(2),
-            state: StudyState::parse(&r.get::<String, _>(3))?,
+            state,
             priority: r.get::<i64, _>(4) as u32,
             job_count,
             counts,

@@ -199,6 +199,7 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
             })
             .collect(),
         priority: s.priority,
+        held: s.held.clone().unwrap_or_default(),
     }
 }
 
@@ -206,6 +207,7 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
 pub fn info_from_pb(s: pb::StudyInfo) -> Result<StudyInfo> {
     Ok(StudyInfo {
         live_workers_for_kind: None,
+        held: (!s.held.is_empty()).then(|| s.held.clone()),
         study_id: s.study_id,
         name: s.name,
         kind: s.kind,

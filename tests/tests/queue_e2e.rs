@@ -726,7 +726,8 @@ async fn oversized_studies_are_refused_with_the_limit_named() {
 
 /// A study submitted by a build of other pipeline defaults (here: another default
 /// `filter_cutoff_hz`) keeps its done jobs, but this build neither resumes, leases nor
-/// extends it, and the refusal names the changed default; the submitting build goes on.
+/// extends it, the refusal names the changed default, and so does its status (`held`);
+/// the submitting build goes on.
 #[tokio::test]
 async fn a_study_of_other_pipeline_defaults_is_not_resumed() {
     use i2s_coordinator::queue::Queue;
@@ -780,6 +781,21 @@ async fn a_study_of_other_pipeline_defaults_is_not_resumed() {
     );
     q.register_worker("w2", "w2", 1, vec![]).await.unwrap();
     assert!(q.lease("w2", 4).await.unwrap().is_empty(), "leased");
+    // Its status says why it does not progress, in the queue's and in gRPC's form.
+    let st = q.status(Some("builds")).await.unwrap().remove(0);
+    let why = st.held.clone().unwrap_or_default();
+    assert!(
+        why.contains("filter_cutoff_hz: 6.0 → 5.0") && why.contains("not leased"),
+        "{st:?}"
+    );
+    let back =
+        i2s_coordinator::server::info_from_pb(i2s_coordinator::server::info_to_pb(&st)).unwrap();
+    assert_eq!(back.held, st.held);
+    assert!(
+        i2s_coordinator::cli::status_text(&st).contains("filter_cutoff_hz: 6.0 → 5.0"),
+        "{}",
+        i2s_coordinator::cli::status_text(&st)
+    );
     let e = q.extend("builds", 8).await.unwrap_err().to_string();
     assert!(
         e.contains("filter_cutoff_hz") && e.contains("extended"),
@@ -792,6 +808,7 @@ async fn a_study_of_other_pipeline_defaults_is_not_resumed() {
     // The build that submitted it resumes it.
     let q = Queue::open(&db, old_cfg).await.unwrap();
     assert!(!q.submit(prep()).await.unwrap().created);
+    assert_eq!(q.status(Some("builds")).await.unwrap()[0].held, None);
     q.register_worker("w", "w", 1, vec![]).await.unwrap();
     assert_eq!(q.lease("w", 4).await.unwrap().len(), 4);
 }

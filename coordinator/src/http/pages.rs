@@ -175,6 +175,9 @@ pub(crate) fn study(d: &StudyDetail, report_html: Option<&str>, allow_cancel: bo
         );
     }
     b.push_str("</tr></table>");
+    if let Some(why) = &s.held {
+        let _ = write!(b, "<p class=\"warn\" id=\"held\">{}</p>", escape(why));
+    }
     if s.live_workers_for_kind == Some(0) && s.state == StudyState::Active {
         let _ = write!(
             b,
