@@ -254,6 +254,11 @@ struct RowVariances {
     /// The soft joints' extra hinges and the knee slides.
     soft_hinge: f64,
     knee_slide: f64,
+    /// rate / [`TUNED_RATE_HZ`], and the zero-velocity rows' sd terms
+    /// ([`RowVariances::contact_velocity`]).
+    per_sample: f64,
+    contact_velocity_sd: f64,
+    contact_lever_m: f64,
 }
 
 impl RowVariances {
@@ -273,7 +278,17 @@ impl RowVariances {
                 _ => 0.0,
             },
             knee_slide: v(settings.knee_position_sd_m),
+            per_sample,
+            contact_velocity_sd: settings.contact_velocity_sd,
+            contact_lever_m: settings.contact_lever_m,
         }
+    }
+
+    /// A zero-velocity row's variance while the foot's sensor turns at `rate` rad/s: sd
+    /// `contact_velocity_sd + contact_lever_m·rate` (a rolling foot moves the held point
+    /// at ω·ℓ; module doc).
+    fn contact_velocity(&self, rate: f64) -> f64 {
+        (self.contact_velocity_sd + self.contact_lever_m * rate).powi(2) * self.per_sample
     }
 }
 
@@ -1304,29 +1319,11 @@ fn track_on(
             }
         }
     }
-    let foot_sensor = |s: &str| signals.names.iter().position(|n| n == s);
-    let contact: [Vec<bool>; 2] = [
-        foot_sensor("foot_r")
-            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], signals.rate_hz, settings))
-            .unwrap_or_else(|| vec![false; ns]),
-        foot_sensor("foot_l")
-            .map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], signals.rate_hz, settings))
-            .unwrap_or_else(|| vec![false; ns]),
-    ];
-
-    // The zero-velocity rows' sd per sample: `contact_velocity_sd` plus the foot's measured
-    // rate times `contact_lever_m` (a rolling foot moves the held point at ω·ℓ).
-    let rate_scale = signals.rate_hz / TUNED_RATE_HZ;
-    let contact_velocity_var: [Vec<f64>; 2] = ["foot_r", "foot_l"].map(|s| match foot_sensor(s) {
-        Some(i) => signals.gyro[i]
-            .iter()
-            .map(|w| {
-                let sd = settings.contact_velocity_sd
-                    + settings.contact_lever_m * Vector3::from(*w).norm();
-                sd * sd * rate_scale
-            })
-            .collect(),
-        None => vec![0.0; ns],
+    // The feet's own sensors (right, left), if the set has them.
+    let foot_sensor = ["foot_r", "foot_l"].map(|s| signals.names.iter().position(|n| n == s));
+    let contact: [Vec<bool>; 2] = foot_sensor.map(|i| {
+        i.map(|i| detect_contact(&signals.gyro[i], &signals.acc[i], signals.rate_hz, settings))
+            .unwrap_or_else(|| vec![false; ns])
     });
 
     let idx: Vec<usize> = (0..nq).filter(|&k| !locked[k]).collect();
@@ -1531,6 +1528,12 @@ fn track_on(
                 continue;
             }
             let per = if resting { 4 } else { 1 };
+            // The rate the zero-velocity rows' sd grows with (a resting foot has its own
+            // sensor: `contact` is all false without one).
+            let rate = match foot_sensor[foot] {
+                Some(i) if resting => Vector3::from(signals.gyro[i][k]).norm(),
+                _ => 0.0,
+            };
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
             let rows = per * n_held;
@@ -1557,7 +1560,7 @@ fn track_on(
                 if resting {
                     for d in 0..3 {
                         r.push(-v[d]);
-                        var.push(contact_velocity_var[foot][k]);
+                        var.push(noise.contact_velocity(rate));
                     }
                 }
                 r.push(
