@@ -306,11 +306,51 @@ pub struct Queue {
     tx: mpsc::Sender<Cmd>,
     read: SqlitePool,
     path: String,
-    /// Fingerprint of [`QueueConfig::pipeline_defaults`]: the pipeline this coordinator
-    /// stores studies with and its workers must announce.
+    /// The pipeline this coordinator stores studies with and its workers must announce.
+    pipeline: Pipeline,
+}
+
+/// A build's pipeline: the fingerprint of its default settings (what workers announce)
+/// and the defaults as JSON (to name the ones another build changed).
+#[derive(Debug, Clone)]
+struct Pipeline {
     schema: Arc<str>,
-    /// [`QueueConfig::pipeline_defaults`]: what a study's `held` reason compares with.
     defaults: Arc<str>,
+}
+
+impl Pipeline {
+    fn of(defaults: &str) -> Self {
+        Pipeline {
+            schema: i2s_study::settings::fingerprint_of(defaults).into(),
+            defaults: defaults.into(),
+        }
+    }
+
+    /// This build's ([`i2s_study::settings::defaults_json`]), computed once.
+    fn this_build() -> &'static Pipeline {
+        static THIS: std::sync::LazyLock<Pipeline> =
+            std::sync::LazyLock::new(|| Pipeline::of(&i2s_study::settings::defaults_json()));
+        &THIS
+    }
+
+    /// Why study `name`, stored with the fingerprint `stored` and the defaults
+    /// `stored_defaults`, is not `what` (resumed, extended, leased) by this pipeline, naming
+    /// the defaults that differ; `None` when it is this pipeline's, or was stored before
+    /// fingerprints were (migration 0005).
+    fn refuses(
+        &self,
+        name: &str,
+        stored: Option<&str>,
+        stored_defaults: Option<&str>,
+        what: &str,
+    ) -> Option<String> {
+        match stored {
+            Some(s) if s != &*self.schema => {
+                Some(other_pipeline(name, stored_defaults, &self.defaults, what))
+            }
+            _ => None,
+        }
+    }
 }
 
 fn options(path: &Path) -> SqliteConnectOptions {
@@ -470,11 +510,10 @@ impl Queue {
             .connect_with(options(path).read_only(true))
             .await?;
         let (tx, rx) = mpsc::channel(1024);
-        let schema = i2s_study::settings::fingerprint_of(&config.pipeline_defaults);
-        let (schema_here, defaults_here) = (schema.clone(), config.pipeline_defaults.clone());
+        let pipeline = Pipeline::of(&config.pipeline_defaults);
         let writer = Writer {
             conn,
-            schema,
+            pipeline: pipeline.clone(),
             config,
             studies: HashMap::new(),
             vtime: HashMap::new(),
@@ -490,8 +529,7 @@ impl Queue {
             tx,
             read,
             path: path.display().to_string(),
-            schema: schema_here.as_str().into(),
-            defaults: defaults_here.as_str().into(),
+            pipeline,
         };
         if max_db.is_some() {
             q.set_max_db_bytes(max_db).await?;
@@ -508,19 +546,10 @@ impl Queue {
             q.spawn_enumeration(sid, spec);
         }
         // Open studies of another build's defaults are kept but not leased: say so once.
-        let other: Vec<(String, Option<String>)> = sqlx::query_as(
-            "SELECT name, pipeline_defaults FROM studies
-             WHERE state IN ('active', 'enumerating') AND pipeline_schema IS NOT NULL AND pipeline_schema <> ?
-             ORDER BY id",
-        )
-        .bind(&schema_here)
-        .fetch_all(&q.read)
-        .await?;
-        for (name, stored) in other {
-            tracing::warn!(
-                "{}",
-                other_pipeline(&name, stored.as_deref(), &defaults_here, "leased")
-            );
+        for s in q.status(None).await? {
+            if let Some(why) = s.held {
+                tracing::warn!("{why}");
+            }
         }
         Ok(q)
     }
@@ -532,7 +561,7 @@ impl Queue {
 
     /// The pipeline settings' fingerprint of this coordinator ([`QueueConfig::pipeline_defaults`]).
     pub fn pipeline_schema(&self) -> &str {
-        &self.schema
+        &self.pipeline.schema
     }
 
     async fn call<T>(&self, make: impl FnOnce(Reply<T>) -> Cmd) -> Result<T> {
@@ -667,7 +696,7 @@ impl Queue {
 
     /// Progress of one study by name, or of all studies.
     pub async fn status(&self, study: Option<&str>) -> Result<Vec<StudyInfo>> {
-        status_against(&self.read, study, &self.defaults).await
+        status_against(&self.read, study, &self.pipeline).await
     }
     /// Every job of a study, by index.
     pub async fn export(&self, study: &str, with_artifacts: bool) -> Result<Vec<ExportRow>> {
@@ -704,8 +733,8 @@ pub async fn open_read_only(path: &Path) -> Result<SqlitePool> {
 
 struct Writer {
     conn: SqliteConnection,
-    /// Fingerprint of [`QueueConfig::pipeline_defaults`].
-    schema: String,
+    /// [`QueueConfig::pipeline_defaults`] and their fingerprint.
+    pipeline: Pipeline,
     config: QueueConfig,
     studies: HashMap<i64, Arc<StudyMeta>>,
     /// Virtual time of each study for weighted fair leasing.
@@ -952,14 +981,12 @@ impl Writer {
         stored_defaults: Option<String>,
         what: &str,
     ) -> Result<()> {
-        match stored {
-            Some(s) if s != self.schema => Err(Error::Conflict(other_pipeline(
-                name,
-                stored_defaults.as_deref(),
-                &self.config.pipeline_defaults,
-                what,
-            ))),
-            _ => Ok(()),
+        match self
+            .pipeline
+            .refuses(name, stored.as_deref(), stored_defaults.as_deref(), what)
+        {
+            Some(why) => Err(Error::Conflict(why)),
+            None => Ok(()),
         }
     }
 
@@ -1021,8 +1048,8 @@ impl Writer {
         })
         .bind(p.job_count as i64)
         .bind(t)
-        .bind(&self.schema)
-        .bind(&self.config.pipeline_defaults)
+        .bind(&*self.pipeline.schema)
+        .bind(&*self.pipeline.defaults)
         .fetch_one(&mut self.conn)
         .await?
         .get(0);
@@ -1354,7 +1381,7 @@ impl Writer {
              AND EXISTS (SELECT 1 FROM jobs j WHERE j.study_id = s.id AND j.state = 'pending' AND j.not_before <= ?)
              ORDER BY s.id",
         )
-        .bind(&self.schema)
+        .bind(&*self.pipeline.schema)
         .bind(t)
         .fetch_all(&mut self.conn)
         .await?
@@ -1943,16 +1970,15 @@ fn parse_metrics(s: Option<&str>) -> BTreeMap<String, Option<f64>> {
 /// Progress of studies, read from any pool (the coordinator's or a CLI's read-only one);
 /// `held` as this build's pipeline defaults see it.
 pub async fn status(pool: &SqlitePool, study: Option<&str>) -> Result<Vec<StudyInfo>> {
-    status_against(pool, study, &i2s_study::settings::defaults_json()).await
+    status_against(pool, study, Pipeline::this_build()).await
 }
 
-/// [`status`], with `held` against the pipeline defaults `defaults_here`.
+/// [`status`], with `held` against the pipeline `here`.
 async fn status_against(
     pool: &SqlitePool,
     study: Option<&str>,
-    defaults_here: &str,
+    here: &Pipeline,
 ) -> Result<Vec<StudyInfo>> {
-    let schema_here = i2s_study::settings::fingerprint_of(defaults_here);
     let rows = match study {
         Some(name) => {
             let rows = sqlx::query("SELECT id, name, kind, state, priority, job_count, created_at, pipeline_schema, pipeline_defaults FROM studies WHERE name = ?")
@@ -2023,15 +2049,15 @@ async fn status_against(
         .await?;
         let state = StudyState::parse(&r.get::<String, _>(3))?;
         let name: String = r.get(1);
-        let stored_schema: Option<String> = r.get(7);
-        let held = match stored_schema {
-            Some(stored) if state.is_open() && stored != schema_here => Some(other_pipeline(
+        let held = if state.is_open() {
+            here.refuses(
                 &name,
+                r.get::<Option<String>, _>(7).as_deref(),
                 r.get::<Option<String>, _>(8).as_deref(),
-                defaults_here,
                 "leased",
-            )),
-            _ => None,
+            )
+        } else {
+            None
         };
         out.push(StudyInfo {
             live_workers_for_kind: Some(live as u64),

@@ -207,7 +207,7 @@ pub fn info_to_pb(s: &StudyInfo) -> pb::StudyInfo {
 pub fn info_from_pb(s: pb::StudyInfo) -> Result<StudyInfo> {
     Ok(StudyInfo {
         live_workers_for_kind: None,
-        held: (!s.held.is_empty()).then(|| s.held.clone()),
+        held: Some(s.held).filter(|h| !h.is_empty()),
         study_id: s.study_id,
         name: s.name,
         kind: s.kind,
