@@ -5,7 +5,10 @@
 //! Rajagopal 2016; the foot is `pipeline.foot_posture_side`). Metrics of that foot's
 //! prediction against the undisturbed prediction over the frames where the undisturbed
 //! foot carries ≥ 5 % BW: r and e_R per component, mean CoP deviation antero-posterior
-//! and medio-lateral (mm). The baseline (job 0) is the undisturbed prediction with its
+//! and medio-lateral (mm); the same r and e_R of the other foot as `r_<c>_other`,
+//! `eR_<c>_other` (in double support the recruitment shares the load, so what the
+//! perturbed foot stops carrying the other one carries; table 4.2 adds both feet's
+//! mean, the I2S kinds' headline form). The baseline (job 0) is the undisturbed prediction with its
 //! validation against the plates. Axes: `apf_deg` and `sev_deg` (both required), and
 //! any `[pipeline]` setting.
 //!
@@ -221,6 +224,24 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                 std::array::from_fn(|c| se[c][i]),
             );
         }
+        // The other foot, and both feet's mean (the I2S kinds' headline form): what the
+        // perturbed foot stops carrying in double support the other one carries.
+        let mean_of = |k: &str| {
+            let v = col(k);
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        for kind in ["r", "eR"] {
+            let other: [f64; 6] =
+                std::array::from_fn(|c| mean_of(&metrics::name(kind, c, "_other")));
+            let own: [f64; 6] = std::array::from_fn(|c| mean_of(&metrics::name(kind, c, "")));
+            let label = if kind == "r" { "r" } else { "e_R" };
+            line(&mut s, &format!("{label} x̄ the other foot"), other);
+            line(
+                &mut s,
+                &format!("{label} x̄ both feet"),
+                std::array::from_fn(|c| 0.5 * (own[c] + other[c])),
+            );
+        }
         for (lab, v) in THESIS_4_2 {
             line(&mut s, &format!("thesis {lab}"), v);
         }
@@ -350,24 +371,75 @@ pub fn foot_posture_job(
     }
     let d = ctx.solve(&q, settings)?;
     let min_fz = validate::STANCE_MIN_FZ_BW;
-    let agreement = validate::compare_predictions(&base, &d, min_fz).per_foot[foot]
-        .clone()
-        .ok_or_else(|| {
-            Error::input(format!(
-                "{}: the perturbed foot carries ≥ 5 % BW in fewer than 10 frames",
-                ctx.trial.source
-            ))
-        })?;
+    let both = validate::compare_predictions(&base, &d, min_fz);
+    let agreement = both.per_foot[foot].clone().ok_or_else(|| {
+        Error::input(format!(
+            "{}: the perturbed foot carries ≥ 5 % BW in fewer than 10 frames",
+            ctx.trial.source
+        ))
+    })?;
     let mut m = BTreeMap::new();
     for c in 0..6 {
         m.insert(metrics::name("r", c, ""), agreement.r[c]);
         m.insert(metrics::name("eR", c, ""), agreement.e_r[c]);
     }
     m.insert("frames".into(), agreement.n as f64);
+    // The other foot: in double support the recruitment shares the load between the
+    // feet, so what the perturbed foot loses the other one carries.
+    if let Some(other) = &both.per_foot[1 - foot] {
+        for c in 0..6 {
+            m.insert(metrics::name("r", c, "_other"), other.r[c]);
+            m.insert(metrics::name("eR", c, "_other"), other.e_r[c]);
+        }
+    }
     metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
     metrics::solver_metrics(&mut m, &d);
     Ok(JobOutput {
         metrics: m,
         artifact: Some(metrics::curves_csv(ctx, &d)),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// The other foot's rows are the means of its `_other` metrics, and "both feet" the
+    /// mean of the two feet's means.
+    #[test]
+    fn table_4_2_shows_the_other_foot_and_both_feet() {
+        let rows: Vec<ExportRow> = (0..4)
+            .map(|i| {
+                let mut m = Vec::new();
+                for c in 0..6 {
+                    m.push((metrics::name("r", c, ""), 0.9));
+                    m.push((metrics::name("eR", c, ""), 0.02 + 0.01 * i as f64));
+                    m.push((metrics::name("r", c, "_other"), 0.95));
+                    m.push((metrics::name("eR", c, "_other"), 0.01));
+                }
+                ExportRow::done(
+                    i,
+                    json!({"apf_deg": i as f64 * 5.0, "sev_deg": -(i as f64)}),
+                    m,
+                )
+            })
+            .collect();
+        let text = thesis_tables(&rows);
+        let row_of = |label: &str| -> Vec<f64> {
+            let line = text
+                .lines()
+                .find(|l| l.starts_with(label))
+                .unwrap_or_else(|| panic!("no row {label:?} in\n{text}"));
+            line[label.len()..]
+                .split_whitespace()
+                .map(|v| v.parse().unwrap())
+                .collect()
+        };
+        assert_eq!(row_of("r x̄ the other foot"), vec![0.95; 6]);
+        assert_eq!(row_of("r x̄ both feet"), vec![0.925; 6]);
+        // Perturbed foot: mean e_R .035; the other .01; both .0225.
+        assert_eq!(row_of("e_R x̄ the other foot"), vec![0.01; 6]);
+        assert_eq!(row_of("e_R x̄ both feet"), vec![0.0225; 6]);
+    }
 }
