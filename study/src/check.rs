@@ -69,8 +69,8 @@ impl Supports {
             caveats.push(
                 "fy, mx, mz: the trunk is modelled, not measured; its lateral bending \
                  drives the medio-lateral force and the frontal moment (bundled walk, \
-                 arms rigid: lower-body markers give Fy r .71, Mx .30, Mz .69 where the \
-                 trunk markers give .82, .46, .84): use them for differences between \
+                 arms rigid: lower-body markers give Fy r .66, Mx .25, Mz .70 where the \
+                 trunk markers give .80, .43, .85): use them for differences between \
                  jobs on the same kinematics rather than as absolute agreement"
                     .to_string(),
             );
@@ -82,7 +82,7 @@ impl Supports {
                 caveats.push(
                     "mx: the arms are rigid in the HAT (no arm markers, or arm_swing = \
                      false); their swing shapes the frontal moment (bundled walk: Mx r \
-                     .46 rigid vs .60 with the arms by markers)"
+                     .43 rigid vs .59 with the arms by markers)"
                         .to_string(),
                 );
             }

@@ -182,4 +182,10 @@ async fn a_relabelled_walk_with_a_marker_set_file_gives_the_built_in_metrics() {
         compared += 1;
     }
     assert!(compared > 30 && a.contains_key("r_fz"), "{compared}: {a:?}");
+    // The balanced trunk (no trunk markers) keeps the frontal plane: r Fy .66 and Mx .25
+    // on this walk (README, "Other labs"). With the GRF prediction's liberal contact
+    // windows deciding its stance frames they were .54 and −.22; the upright trunk alone
+    // gives .23 and −.36.
+    let (fy, mx) = (a["r_fy"], a["r_mx"]);
+    assert!(fy > 0.6 && mx > 0.15, "balanced trunk: r Fy {fy}, Mx {mx}");
 }

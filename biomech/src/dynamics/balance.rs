@@ -11,11 +11,20 @@
 //! CoP back under the stance foot, using the kinematics and the mass model only (no
 //! plate data):
 //!
-//! 1. Stance: the contact points' strength factors of the contact model
-//!    ([`super::contact::point_states`], default [`ContactSettings`]) on the given
-//!    kinematics; a frame whose active points all belong to one foot is single support.
-//!    Its band reaches from those points' centroid `band` of the way to the outermost
-//!    point on either side, medio-laterally.
+//! 1. Stance: the contact points' strength factors ([`super::contact::point_states`],
+//!    the study's grid) on the given kinematics, with the stance windows of
+//!    [`stance_contact`] — not the GRF prediction's own, more liberal ones; a frame whose
+//!    active points all belong to one foot is single support. Its band reaches from those
+//!    points' centroid `band` of the way to the outermost point on either side,
+//!    medio-laterally.
+//!
+//!    Why separate windows: the prediction's windows were widened to tolerate foot
+//!    posture errors (issue 13; a point counts up to 0.65 m/s), and a foot then counts
+//!    as in contact well into its swing, so fewer frames are single support and the
+//!    bands include rolling-off points. With the prediction's windows the bundled walk's
+//!    lower-body Mx fell from r .25 to −.22 and Fy from .66 to .54
+//!    (`coordinator run studies/lower_body.toml`). The band was chosen with the windows
+//!    of [`stance_contact`], which the thesis prints for its model.
 //! 2. Demanded CoP: the root rows of `M q̈ + h` are the external wrench the ground must
 //!    supply, computed without the mass matrix as the Newton–Euler sum over the bodies
 //!    ([`super::inverse::newton_euler_wrench`]: force `F = Σ m_i (a_i − g)`, moment `M_o`
@@ -56,6 +65,18 @@ pub const RIDGE: f64 = 1e-2;
 pub const ITERATIONS: usize = 6;
 /// Default band (chosen on four walks of two labs, README).
 pub const BAND: f64 = crate::ik::TRUNK_BALANCE_BAND;
+
+/// The contact windows that decide stance and the bands (module docs): the height
+/// window `[−0.10, 0.03]` m, the velocity limit 0.5 m/s and transition ratios `[0.5,
+/// 0.5]` (the thesis' printed values), on the grid of `contact` (its point count).
+pub fn stance_contact(contact: &ContactSettings) -> ContactSettings {
+    ContactSettings {
+        height_window_m: [-0.10, 0.03],
+        velocity_limit: 0.5,
+        transition_ratios: [0.5, 0.5],
+        ..*contact
+    }
+}
 
 /// What the balancing did.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -293,7 +314,7 @@ pub fn balance_trunk(
     let prog = d.try_normalize(1e-6).unwrap_or_else(Vector3::x);
     let axes = [Vector3::z().cross(&prog), prog];
     let sp = TrajectorySpline::new(q_filtered, rate_hz);
-    let ss = stance(model, &sp, &axes, band, contact)?;
+    let ss = stance(model, &sp, &axes, band, &stance_contact(contact))?;
     if ss.is_empty() {
         return Ok(BalanceReport {
             frames: 0,
