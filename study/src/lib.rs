@@ -12,7 +12,8 @@
 //! - [`check`]: the `check-trial` command;
 //! - [`metrics`]: metric names and the metric groups every kind writes;
 //! - [`kinds`]: the study kinds, one file each, and their registry;
-//! - [`report`] and [`plots`]: the table and SVG helpers the kinds draw with.
+//! - [`report`] and [`plots`]: the table and SVG helpers the kinds draw with;
+//!   [`findings`]: the thesis' systematic findings tested with bootstrap intervals.
 //!
 //! Adding a study kind is one new file in `kinds/` plus one line in [`kinds::REGISTRY`].
 
@@ -20,6 +21,7 @@ pub mod check;
 pub mod check_tracking;
 pub mod context;
 pub mod error;
+pub mod findings;
 pub mod i2s;
 pub mod job;
 pub mod kinds;

@@ -106,17 +106,41 @@ pub fn bootstrap_ci(v: &[f64], resamples: usize, seed: u64) -> (f64, f64) {
     if v.len() < 2 {
         return (f64::NAN, f64::NAN);
     }
+    bootstrap_stat_ci(v.len(), resamples, seed, |idx| {
+        idx.iter().map(|&i| v[i]).sum::<f64>() / v.len() as f64
+    })
+}
+
+/// Percentile bootstrap 95 % interval of any statistic of `n` samples: `stat` gets the
+/// indices of one resample (drawn with replacement, `n` of them) and returns its value;
+/// non-finite values are dropped. Deterministic for a given `seed`. `bootstrap_ci` is
+/// this with the mean.
+pub fn bootstrap_stat_ci(
+    n: usize,
+    resamples: usize,
+    seed: u64,
+    mut stat: impl FnMut(&[usize]) -> f64,
+) -> (f64, f64) {
+    if n < 2 || resamples == 0 {
+        return (f64::NAN, f64::NAN);
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut means: Vec<f64> = (0..resamples)
-        .map(|_| {
-            (0..v.len())
-                .map(|_| v[rng.gen_range(0..v.len())])
-                .sum::<f64>()
-                / v.len() as f64
+    let mut idx = vec![0; n];
+    let mut values: Vec<f64> = (0..resamples)
+        .filter_map(|_| {
+            for i in idx.iter_mut() {
+                *i = rng.gen_range(0..n);
+            }
+            let s = stat(&idx);
+            s.is_finite().then_some(s)
         })
         .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((q * (resamples - 1) as f64).round() as usize).min(resamples - 1)];
+    if values.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    values.sort_by(f64::total_cmp);
+    let m = values.len();
+    let at = |q: f64| values[((q * (m - 1) as f64).round() as usize).min(m - 1)];
     (at(0.025), at(0.975))
 }
 

@@ -88,7 +88,7 @@ impl Kind for Systematic {
     }
 
     fn report(&self, rows: &[crate::job::ExportRow]) -> String {
-        i2s::report(rows, &["segment", "config"])
+        i2s::report(rows, &["segment", "config"]) + &crate::findings::report(rows)
     }
 
     /// Error surfaces over θ_seg × θ_lat per segment, configuration and metric (thesis
