@@ -25,6 +25,7 @@ use i2s_biomech::numeric::stats::{bootstrap_stat_ci, pearson};
 
 use crate::job::{ExportRow, JobState};
 use crate::metrics::{self, COMPONENTS};
+use crate::report;
 
 /// Bootstrap resamples per cell.
 pub const RESAMPLES: usize = 2000;
@@ -327,21 +328,9 @@ pub fn report(rows: &[ExportRow]) -> String {
         s,
         "\ntables 4.7/4.8: r(|θ_seg|, e_R) and r(|θ_lat|, e_R), ours then the thesis'"
     );
-    let _ = writeln!(
-        s,
-        "{:<34}{}",
-        "",
-        COMPONENTS
-            .iter()
-            .map(|c| format!("{c:>8}"))
-            .collect::<String>()
-    );
+    s.push_str(&report::components_head(34, 8));
     let line = |s: &mut String, label: &str, v: [f64; 6]| {
-        let _ = writeln!(
-            s,
-            "{label:<34}{}",
-            v.iter().map(|x| format!("{x:>8.2}")).collect::<String>()
-        );
+        s.push_str(&report::components_line(label, &v, 34, 8, 2));
     };
     for (config, table) in THESIS_4_7_4_8 {
         for (i, seg) in SEGMENTS.iter().enumerate() {

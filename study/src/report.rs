@@ -71,6 +71,26 @@ pub fn several_trials(rows: &[ExportRow]) -> bool {
     seen.len() > 1
 }
 
+/// The head of a per-component table: `label_w` blank columns, then the component
+/// names right-aligned in `col_w` columns (a newline ends it).
+pub fn components_head(label_w: usize, col_w: usize) -> String {
+    let names: String = COMPONENTS.iter().map(|c| format!("{c:>col_w$}")).collect();
+    format!("{:<label_w$}{names}\n", "")
+}
+
+/// One row of a per-component table: `label` in `label_w` columns, then the six values
+/// right-aligned in `col_w` columns with `prec` decimals (a newline ends it).
+pub fn components_line(
+    label: &str,
+    v: &[f64; 6],
+    label_w: usize,
+    col_w: usize,
+    prec: usize,
+) -> String {
+    let cells: String = v.iter().map(|x| format!("{x:>col_w$.prec$}")).collect();
+    format!("{label:<label_w$}{cells}\n")
+}
+
 pub fn cell(v: Option<f64>) -> String {
     match v {
         Some(x) if x.is_finite() => format!("{x:>7.3}"),

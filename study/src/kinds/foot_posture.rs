@@ -172,22 +172,9 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
         })
         .collect();
     let mut s = String::new();
-    let head = |s: &mut String, title: &str| {
-        let _ = writeln!(
-            s,
-            "{title:<28}{}",
-            metrics::COMPONENTS
-                .iter()
-                .map(|c| format!("{c:>9}"))
-                .collect::<String>()
-        );
-    };
+    let head = |s: &mut String| s.push_str(&report::components_head(28, 9));
     let line = |s: &mut String, label: &str, v: [f64; 6]| {
-        let _ = writeln!(
-            s,
-            "{label:<28}{}",
-            v.iter().map(|x| format!("{x:>9.4}")).collect::<String>()
-        );
+        s.push_str(&report::components_line(label, &v, 28, 9, 4));
     };
     for (key, group) in report::group_by_params_except(&samples, &OFFSET_AXES) {
         let col = |k: &str| -> Vec<f64> { group.iter().filter_map(|r| metric(r, k)).collect() };
@@ -203,7 +190,7 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
             group.len()
         );
         let _ = writeln!(s, "table 4.2 (ours, then the thesis'):");
-        head(&mut s, "");
+        head(&mut s);
         let stats = |kind: &str| -> Vec<[f64; 5]> {
             (0..6)
                 .map(|c| summary(&col(&metrics::name(kind, c, ""))))
@@ -249,7 +236,7 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
             s,
             "table 4.3: r(|θ|, r) and r(|θ|, e_R) (ours, then the thesis'):"
         );
-        head(&mut s, "");
+        head(&mut s);
         let rows43 = [
             ("apf_deg", "r", "r(|θ_APF|, r)"),
             ("apf_deg", "eR", "r(|θ_APF|, e_R)"),
