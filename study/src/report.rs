@@ -113,6 +113,24 @@ pub fn r_abs_param(rows: &[&ExportRow], param: &str, metric: &str) -> f64 {
     pearson(&a, &b)
 }
 
+/// Bootstrap 95 % interval of [`r_abs_param`] (the rows resampled with replacement,
+/// [`i2s_biomech::numeric::stats::bootstrap_stat_ci`], 2,000 resamples from `seed`).
+pub fn r_abs_param_ci(rows: &[&ExportRow], param: &str, metric: &str, seed: u64) -> (f64, f64) {
+    let (a, b): (Vec<f64>, Vec<f64>) = rows
+        .iter()
+        .filter_map(|r| {
+            let th = r.params.get(param)?.as_f64()?.abs();
+            let m = r.metrics.get(metric).copied().flatten()?;
+            m.is_finite().then_some((th, m))
+        })
+        .unzip();
+    i2s_biomech::numeric::stats::bootstrap_stat_ci(a.len(), 2000, seed, |idx| {
+        let x: Vec<f64> = idx.iter().map(|&i| a[i]).collect();
+        let y: Vec<f64> = idx.iter().map(|&i| b[i]).collect();
+        pearson(&x, &y)
+    })
+}
+
 /// Statistics of every metric over the done sample jobs.
 pub fn sample_stats(rows: &[ExportRow]) -> String {
     let samples: Vec<&ExportRow> = rows
@@ -187,6 +205,35 @@ pub fn sample_stats(rows: &[ExportRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_interval_of_r_with_a_parameter_brackets_it() {
+        use serde_json::json;
+        // metric = |θ| exactly: every resample gives r = 1.
+        let exact: Vec<ExportRow> = (0..30)
+            .map(|i| {
+                let t = (i as f64 - 15.0) * 0.5;
+                ExportRow::done(i, json!({"t": t}), [("m".to_string(), t.abs())])
+            })
+            .collect();
+        let refs: Vec<&ExportRow> = exact.iter().collect();
+        assert_eq!(r_abs_param_ci(&refs, "t", "m", 3), (1.0, 1.0));
+        // With a wobble: r below 1, inside its interval, the interval narrower than ±.3.
+        let noisy: Vec<ExportRow> = (0..60)
+            .map(|i| {
+                let t = (i as f64 - 30.0) * 0.5;
+                let m = t.abs() + 4.0 * ((i * 37 % 11) as f64 / 11.0 - 0.5);
+                ExportRow::done(i, json!({"t": t}), [("m".to_string(), m)])
+            })
+            .collect();
+        let refs: Vec<&ExportRow> = noisy.iter().collect();
+        let r = r_abs_param(&refs, "t", "m");
+        let (lo, hi) = r_abs_param_ci(&refs, "t", "m", 3);
+        assert!(
+            r < 0.99 && lo < r && r < hi && hi - lo < 0.6,
+            "{r} [{lo}, {hi}]"
+        );
+    }
 
     #[test]
     fn statistics_of_known_samples() {

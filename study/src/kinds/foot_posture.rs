@@ -269,6 +269,19 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                 r_with(p, metrics::COP_DEV_ABS_ML_MM),
                 THESIS_4_4[i][1]
             );
+            let ci = |m: &str| report::r_abs_param_ci(&group, p, m, 11 + i as u64);
+            let (ap, ml) = (
+                ci(metrics::COP_DEV_ABS_AP_MM),
+                ci(metrics::COP_DEV_ABS_ML_MM),
+            );
+            let iv = |(lo, hi): (f64, f64)| format!("[{lo:.2}, {hi:.2}]");
+            let _ = writeln!(
+                s,
+                "  {:<38}{:>16}{:>18}",
+                "  bootstrap 95 % interval",
+                iv(ap),
+                iv(ml)
+            );
         }
         // Residual actuators against the undisturbed prediction of the same group.
         let base = rows.iter().find(|r| {
