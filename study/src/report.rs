@@ -100,30 +100,27 @@ pub fn cell(v: Option<f64>) -> String {
 
 use i2s_biomech::numeric::stats::{bootstrap_ci, pearson, summary};
 
-/// Pearson r between `|param|` and `metric` over the rows that have both (finite).
-pub fn r_abs_param(rows: &[&ExportRow], param: &str, metric: &str) -> f64 {
-    let (a, b): (Vec<f64>, Vec<f64>) = rows
-        .iter()
+/// `(|param|, metric)` of the rows that have both (finite).
+fn abs_param_pairs(rows: &[&ExportRow], param: &str, metric: &str) -> (Vec<f64>, Vec<f64>) {
+    rows.iter()
         .filter_map(|r| {
             let th = r.params.get(param)?.as_f64()?.abs();
             let m = r.metrics.get(metric).copied().flatten()?;
             m.is_finite().then_some((th, m))
         })
-        .unzip();
+        .unzip()
+}
+
+/// Pearson r between `|param|` and `metric` over the rows that have both (finite).
+pub fn r_abs_param(rows: &[&ExportRow], param: &str, metric: &str) -> f64 {
+    let (a, b) = abs_param_pairs(rows, param, metric);
     pearson(&a, &b)
 }
 
 /// Bootstrap 95 % interval of [`r_abs_param`] (the rows resampled with replacement,
 /// [`i2s_biomech::numeric::stats::bootstrap_stat_ci`], 2,000 resamples from `seed`).
 pub fn r_abs_param_ci(rows: &[&ExportRow], param: &str, metric: &str, seed: u64) -> (f64, f64) {
-    let (a, b): (Vec<f64>, Vec<f64>) = rows
-        .iter()
-        .filter_map(|r| {
-            let th = r.params.get(param)?.as_f64()?.abs();
-            let m = r.metrics.get(metric).copied().flatten()?;
-            m.is_finite().then_some((th, m))
-        })
-        .unzip();
+    let (a, b) = abs_param_pairs(rows, param, metric);
     i2s_biomech::numeric::stats::bootstrap_stat_ci(a.len(), 2000, seed, |idx| {
         let x: Vec<f64> = idx.iter().map(|&i| a[i]).collect();
         let y: Vec<f64> = idx.iter().map(|&i| b[i]).collect();
