@@ -14,7 +14,7 @@ mod common;
 use i2s_biomech::imu::{self, Configuration, I2sError, SensorNoise};
 use i2s_biomech::numeric::spline::TrajectorySpline;
 use i2s_biomech::tracking::pipeline::{sensor_source, trial_mounts, ImuSetup};
-use i2s_biomech::tracking::{detect_contact, foot_points};
+use i2s_biomech::tracking::{detect_contact, foot_centre, foot_points};
 use nalgebra::Vector3;
 
 fn main() {
@@ -66,7 +66,7 @@ fn main() {
         let i = sig.names.iter().position(|n| n == foot).unwrap();
         let rest = detect_contact(&sig.gyro[i], &sig.acc[i], imu_rate, &setup.tracker);
         let pts = foot_points(model, side).unwrap();
-        let c = (pts[0] + pts[1] + pts[2]) / 3.0;
+        let c = foot_centre(model, side).unwrap();
         let b = model.body_id(body).unwrap();
         let names = ["heel", "met1", "met5", "centre", "lowest", "slowest"];
         let mut sum = [0.0f64; 6];

@@ -518,6 +518,13 @@ pub fn foot_points(model: &Model, s: usize) -> Result<[Vector3<f64>; 3]> {
     Ok([p(0.01, 0.005)?, p(0.17, -0.025)?, p(0.155, 0.045)?])
 }
 
+/// The point `contact_points = centre` holds: the centroid of foot `s`'s
+/// [`foot_points`], in the calcn frame.
+pub fn foot_centre(model: &Model, s: usize) -> Result<Vector3<f64>> {
+    let p = foot_points(model, s)?;
+    Ok((p[0] + p[1] + p[2]) / 3.0)
+}
+
 /// The shortest rest, in samples at `rate_hz`: `contact_min_samples` at
 /// [`TUNED_RATE_HZ`], scaled.
 pub fn contact_min_samples_at(settings: &TrackerSettings, rate_hz: f64) -> usize {
@@ -708,10 +715,9 @@ impl<'a> Evaluator<'a> {
         let id = |n: &str| model.body_id(n).map_err(|e| Error::Input(e.to_string()));
         let calcn = [id("calcn_r")?, id("calcn_l")?];
         let pick = |s: usize| -> Result<Vec<Vector3<f64>>> {
-            let p = foot_points(model, s)?;
             Ok(match which {
-                ContactPoints::HeelAndMetatarsals => p.to_vec(),
-                ContactPoints::Centre => vec![(p[0] + p[1] + p[2]) / 3.0],
+                ContactPoints::HeelAndMetatarsals => foot_points(model, s)?.to_vec(),
+                ContactPoints::Centre => vec![foot_centre(model, s)?],
             })
         };
         let points = [pick(0)?, pick(1)?];
@@ -1534,6 +1540,7 @@ fn track_on(
                 Some(i) if resting => Vector3::from(signals.gyro[i][k]).norm(),
                 _ => 0.0,
             };
+            let velocity_var = noise.contact_velocity(rate);
             let chain = &ev.foot_chain[foot];
             let b = ev.calcn[foot];
             let rows = per * n_held;
@@ -1560,7 +1567,7 @@ fn track_on(
                 if resting {
                     for d in 0..3 {
                         r.push(-v[d]);
-                        var.push(noise.contact_velocity(rate));
+                        var.push(velocity_var);
                     }
                 }
                 r.push(

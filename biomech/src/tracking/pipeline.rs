@@ -229,11 +229,10 @@ pub fn reference_ground_height(data: &TrialData) -> Result<Option<f64>> {
     let spline = TrajectorySpline::new(q, rate);
     let mut feet = Vec::with_capacity(2);
     for (s, body) in ["calcn_r", "calcn_l"].into_iter().enumerate() {
-        let pts = tracking::foot_points(model, s)?;
         let b = model
             .body_id(body)
             .map_err(|e| Error::Input(e.to_string()))?;
-        feet.push((b, (pts[0] + pts[1] + pts[2]) / 3.0));
+        feet.push((b, tracking::foot_centre(model, s)?));
     }
     let mut h = Vec::new();
     for f in 0..q.len() {
