@@ -239,7 +239,11 @@ fn paired_cell(
 
 /// The findings' cells, in the order of the report: (finding title, its cells).
 pub fn cells(rows: &[ExportRow]) -> Vec<(String, Vec<Cell>)> {
-    let groups = samples_by_group(rows);
+    cells_of(&samples_by_group(rows))
+}
+
+/// [`cells`] of the samples grouped by (segment, configuration).
+fn cells_of(groups: &BTreeMap<(String, String), Vec<Sample>>) -> Vec<(String, Vec<Cell>)> {
     let get = |seg: &str, config: &str| groups.get(&(seg.to_string(), config.to_string()));
     let comp = |n: &str| COMPONENTS.iter().position(|&c| c == n).unwrap_or(0);
     let mut seed = 1u64;
@@ -354,7 +358,7 @@ pub fn report(rows: &[ExportRow]) -> String {
             line(&mut s, "  thesis", table[i][1]);
         }
     }
-    let all = cells(rows);
+    let all = cells_of(&groups);
     let _ = writeln!(
         s,
         "\nthe thesis' findings (§4.2.3), each cell a difference d with its bootstrap 95 % interval \
