@@ -68,6 +68,14 @@ pub const RESIDUAL_FORCE_BW: f64 = 0.05;
 /// every frame that needed them).
 pub const FRAMES_RESIDUAL_FORCE: &str = "frames_residual_force";
 
+/// Frames that needed the residual actuators where the reference prediction did not
+/// (frame by frame; [`i2s_biomech::dynamics::validate::NewResiduals`]).
+pub const FRAMES_NEW_RESIDUAL: &str = "frames_new_residual";
+
+/// Of [`FRAMES_NEW_RESIDUAL`], the frames whose demanded CoP lies outside the loaded
+/// feet's whole soles: no contact model on those soles balances them.
+pub const FRAMES_NEW_RESIDUAL_OFF_SOLE: &str = "frames_new_residual_off_sole";
+
 pub fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {
     m.insert(FRAMES_TOTAL.into(), d.frames.len() as f64);
     m.insert(FRAMES_WITH_RESIDUALS.into(), d.frames_with_residuals as f64);

@@ -279,6 +279,95 @@ fn model_in_the_air_needs_residuals_and_gets_no_contact_force() {
     assert!(r.eom_residual_rel < 1e-6);
 }
 
+/// The demanded CoP: standing, under the centre of mass (contacts alone); in the air,
+/// the same point from the residual actuators alone (force at the pelvis origin plus a
+/// moment), to rounding.
+#[test]
+fn the_demanded_cop_lies_under_the_centre_of_mass_when_static() {
+    let (m, ms) = setup();
+    let q = standing_pose(&m).unwrap();
+    let s = crate::dynamics::DynamicsSettings::default();
+    let stand = solve_static(&m, &ms, q.clone(), &s);
+    let poses = m.forward(&q);
+    let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
+    let com = m.com(&poses);
+    let c = validate::demanded_cop(&stand, &pelvis).unwrap();
+    assert!((c[0] - com.x).hypot(c[1] - com.y) < 0.005, "{c:?} vs {com}");
+
+    let mut up = q;
+    up[2] += 0.5;
+    let air = solve_static(&m, &ms, up.clone(), &s);
+    assert_eq!(air.solver.attempts, 2);
+    let poses = m.forward(&up);
+    let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
+    let com = m.com(&poses);
+    let c = validate::demanded_cop(&air, &pelvis).unwrap();
+    assert!((c[0] - com.x).hypot(c[1] - com.y) < 1e-6, "{c:?} vs {com}");
+}
+
+/// `new_residual_frames` counts a frame that needs residuals only in the prediction, and
+/// calls it off the soles exactly when its demanded CoP lies beyond every sole point.
+#[test]
+fn new_residual_frames_tell_a_cop_off_the_soles_from_one_on_them() {
+    let (m, ms) = setup();
+    let q = standing_pose(&m).unwrap();
+    let s = crate::dynamics::DynamicsSettings::default();
+    let base = solve_static(&m, &ms, q.clone(), &s);
+    assert_eq!(base.solver.attempts, 1);
+    let fz: f64 = base.feet.iter().map(|f| f.force_world_n[2]).sum();
+    let set = ContactSet::myoleg(&m, 25).unwrap();
+    let poses = m.forward(&q);
+    let front = (0..set.points.len())
+        .map(|i| set.world(&m, &poses, i))
+        .fold(Vector3::repeat(f64::NEG_INFINITY), |a, p| {
+            if p.x > a.x {
+                p
+            } else {
+                a
+            }
+        });
+    let com = m.com(&poses);
+    // A residual moment −M_y = Fz·dx moves the demanded CoP dx forward.
+    let shifted = |dx: f64| {
+        let mut f = base.clone();
+        f.solver.attempts = 2;
+        f.residual_moment_nm = [0.0, -fz * dx, 0.0];
+        f
+    };
+    let result = |frames: Vec<FrameResult>| DynamicsResult {
+        frames_with_residuals: frames.iter().filter(|f| f.solver.attempts > 1).count(),
+        frames,
+        progression: [1.0, 0.0, 0.0],
+        body_weight_n: fz,
+        height_m: 1.77,
+        muscle_names: Vec::new(),
+        frames_failed: 0,
+        solver_time_s: 0.0,
+        structure_reused: 0,
+        native_solved: 0,
+        native_fallbacks: 0,
+        certified_infeasible: 0,
+    };
+    let b = result(vec![base.clone(), base.clone(), base.clone()]);
+    // Frame 0 unchanged; frame 1 by 2 cm (still under the feet); frame 2 to 10 cm
+    // beyond the foremost sole point.
+    let beyond = front.x - com.x + 0.10;
+    let o = result(vec![base.clone(), shifted(0.02), shifted(beyond)]);
+    let qs = vec![q.clone(), q.clone(), q];
+    let n = validate::new_residual_frames(&m, &set, &b, &o, &qs).unwrap();
+    assert_eq!((n.frames, n.outside_sole), (2, 1), "{n:?}");
+    // At least the 10 cm ahead of the foremost point, at most its distance to it.
+    let cop = validate::demanded_cop(&o.frames[2], &Vector3::zeros()).unwrap();
+    let to_front = (cop[0] - front.x).hypot(cop[1] - front.y) * 1000.0;
+    assert!(
+        n.max_outside_mm > 100.0 - 0.01 && n.max_outside_mm <= to_front + 1e-9,
+        "{n:?}, {to_front} mm to the foremost point"
+    );
+    // Where the reference needed residuals too, the frame is not new.
+    let both = validate::new_residual_frames(&m, &set, &o, &o, &qs).unwrap();
+    assert_eq!((both.frames, both.outside_sole), (0, 0));
+}
+
 #[test]
 fn swaying_trial_is_solved_with_reused_structure() {
     // A slow synthetic sway (pelvis ±2 mm anterior at 0.5 Hz), 50 frames at 100 Hz:

@@ -7,7 +7,10 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use super::{foot_frame_output, DynamicsResult, FootResult};
+use super::contact::ContactSet;
+use super::{foot_frame_output, DynamicsResult, FootResult, FrameResult};
+use crate::model::Model;
+use crate::numeric::hull;
 
 /// A measured per-foot reaction in one frame (lab frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -306,6 +309,88 @@ pub fn compare_predictions(
         (None, None) => None,
     };
     PredictionAgreement { per_foot, mean }
+}
+
+/// The centre of pressure the frame's equations of motion demand of the ground, lab
+/// `(x, y)` on the ground plane `z = 0`: the net external wrench is the contact forces
+/// plus the pelvis residual actuators (force at the pelvis origin `pelvis_origin`, free
+/// moment), and its line of action crosses the plane where the horizontal moment
+/// vanishes, `p = (−M_y, M_x) / F_z` with `M` about the lab origin. `None` without an
+/// upward net force.
+pub fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> Option<[f64; 2]> {
+    let fr = Vector3::from(frame.residual_force_n);
+    let (mut f, mut m) = (
+        fr,
+        pelvis_origin.cross(&fr) + Vector3::from(frame.residual_moment_nm),
+    );
+    for c in &frame.contacts {
+        let fc = Vector3::from(c.force);
+        f += fc;
+        m += Vector3::from(c.position).cross(&fc);
+    }
+    (f.z > 0.0).then(|| [-m.y / f.z, m.x / f.z])
+}
+
+/// Frames where a prediction needed the pelvis residual actuators and the reference
+/// prediction did not, and how many of them no contact model on these soles could
+/// have balanced.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct NewResiduals {
+    /// Frames solved with residual actuators in the prediction and without in the
+    /// reference.
+    pub frames: usize,
+    /// Of those, the frames whose [`demanded_cop`] lies outside the convex hull of the
+    /// ground projection of **every** point of the loaded feet's grids, at whatever
+    /// height or speed (a foot is loaded when it has active points in either
+    /// prediction): contact forces on these soles cannot produce that CoP, so only a
+    /// residual moment balances the frame.
+    pub outside_sole: usize,
+    /// Largest distance of such a CoP outside the hull, mm (0 without one).
+    pub max_outside_mm: f64,
+}
+
+/// See [`NewResiduals`]. `q` are the prediction's coordinates per frame (the poses of
+/// its soles), `set` the contact grid it was solved with.
+pub fn new_residual_frames(
+    model: &Model,
+    set: &ContactSet,
+    base: &DynamicsResult,
+    other: &DynamicsResult,
+    q: &[Vec<f64>],
+) -> crate::model::Result<NewResiduals> {
+    let pelvis = model.body_id("pelvis")?;
+    let mut out = NewResiduals {
+        frames: 0,
+        outside_sole: 0,
+        max_outside_mm: 0.0,
+    };
+    for ((fb, fo), qk) in base.frames.iter().zip(&other.frames).zip(q) {
+        if fo.solver.attempts < 2 || fb.solver.attempts > 1 {
+            continue;
+        }
+        out.frames += 1;
+        let poses = model.forward(qk);
+        let Some(cop) = demanded_cop(fo, &poses.body[pelvis].translation.vector) else {
+            continue;
+        };
+        let loaded = |i: usize| fb.feet[i].active_points > 0 || fo.feet[i].active_points > 0;
+        let sole: Vec<hull::P2> = (0..set.points.len())
+            .filter(|&i| loaded(set.points[i].foot.index()))
+            .map(|i| {
+                let p = set.world(model, &poses, i);
+                [p.x, p.y]
+            })
+            .collect();
+        if sole.is_empty() {
+            continue;
+        }
+        let d = hull::distance_outside(&hull::convex_hull(&sole), cop);
+        if d > 0.0 {
+            out.outside_sole += 1;
+            out.max_outside_mm = out.max_outside_mm.max(d * 1000.0);
+        }
+    }
+    Ok(out)
 }
 
 /// CoP of a prediction against a reference prediction, mm, over the frames and `feet`

@@ -1,7 +1,9 @@
 //! Numeric building blocks shared by the stages: the zero-phase Butterworth low-pass
-//! ([`filter`]), cubic splines ([`spline`]) and the statistics ([`stats`]).
+//! ([`filter`]), cubic splines ([`spline`]), the statistics ([`stats`]) and planar convex
+//! hulls ([`hull`]).
 
 pub mod filter;
+pub mod hull;
 pub mod spline;
 pub mod stats;
 

@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
+use i2s_biomech::dynamics::contact::ContactSet;
 use i2s_biomech::dynamics::validate;
 
 use super::Kind;
@@ -326,6 +327,34 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                     at(r_force)
                 );
             }
+            // Frame by frame, and the frames the soles' geometry forces on any contact model.
+            let most = |f: &dyn Fn(&ExportRow) -> Option<f64>| {
+                group
+                    .iter()
+                    .filter_map(|r| f(r).map(|v| (v, *r)))
+                    .max_by(|a, b| a.0.total_cmp(&b.0))
+            };
+            let new = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL);
+            let off = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE);
+            if let (Some((n, r_n)), Some((k, r_k)), Some((mm, _))) = (
+                most(&new),
+                most(&|r: &ExportRow| Some(new(r)? - off(r)?)),
+                most(&|r: &ExportRow| metric(r, "new_residual_off_sole_max_mm")),
+            ) {
+                let _ = writeln!(
+                    s,
+                    "  frame by frame: most newly needing them {n} ({:.1} %, {}), {} of them with the demanded CoP outside the loaded feet's whole soles (no contact on them can carry those; up to {mm:.0} mm outside on the grid)",
+                    100.0 * n / total,
+                    at(r_n),
+                    off(r_n).unwrap_or(f64::NAN)
+                );
+                let _ = writeln!(
+                    s,
+                    "  newly needing them with the demanded CoP on the soles: most {k} ({:.1} %, {})",
+                    100.0 * k / total,
+                    at(r_k)
+                );
+            }
         }
         s.push('\n');
     }
@@ -394,6 +423,19 @@ pub fn foot_posture_job(
     }
     metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
     metrics::solver_metrics(&mut m, &d);
+    // Frame by frame: which frames newly need the residual actuators, and how many of
+    // them because the demanded CoP lies off the disturbed soles altogether.
+    let model = &ctx.dynamics_model;
+    let set = ContactSet::myoleg(model, settings.contact_points_per_foot)
+        .map_err(|e| Error::input(format!("{}: contact grid: {e}", ctx.trial.source)))?;
+    let new = validate::new_residual_frames(model, &set, &base, &d, &q)
+        .map_err(|e| Error::input(format!("{}: {e}", ctx.trial.source)))?;
+    m.insert(metrics::FRAMES_NEW_RESIDUAL.into(), new.frames as f64);
+    m.insert(
+        metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE.into(),
+        new.outside_sole as f64,
+    );
+    m.insert("new_residual_off_sole_max_mm".into(), new.max_outside_mm);
     Ok(JobOutput {
         metrics: m,
         artifact: Some(metrics::curves_csv(ctx, &d)),
