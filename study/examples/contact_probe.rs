@@ -3,7 +3,10 @@
 //! or the disturbed run needs residual actuators, the solver attempts, the right foot's
 //! vertical and antero-posterior force (/BW) undisturbed and disturbed, its active
 //! points, the lowest height of each of the grid's five rows (heel → toe tip) disturbed
-//! and undisturbed, and the disturbed run's residual force (z, /BW) and moment (N·m).
+//! and undisturbed, the disturbed run's residual force (z, /BW) and moment (N·m), and
+//! for a residual frame how far (as a CoP distance, mm) its demanded wrench is from
+//! anything forces on the loaded feet's grid points can produce (`validate::off_soles`;
+//! 0 where a contact model could carry it).
 //!
 //! ```sh
 //! cargo run --release -p i2s-study --example contact_probe -- FILE APF_DEG SEV_DEG \
@@ -12,6 +15,7 @@
 //! `PIPELINE_JSON` is a `[pipeline]` table as JSON (e.g. `'{"friction_model":
 //! "actuators"}'`); the marker set defaults to Plug-in-Gait full body.
 use i2s_biomech::dynamics::contact::ContactSet;
+use i2s_biomech::dynamics::validate::off_soles;
 use i2s_study::context::{marker_set_for, TrialContext};
 use i2s_study::settings::PipelineSettings;
 
@@ -60,12 +64,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         z.map(|v| format!("{v:6.3}")).join(" ")
     };
-    println!("frame att_b att_d  Fz_b   Fz_d   Fx_b   Fx_d  act_b act_d | rows z disturbed | rows z undisturbed | resFz/BW resM (N·m)");
+    println!("frame att_b att_d  Fz_b   Fz_d   Fx_b   Fx_d  act_b act_d | rows z disturbed | rows z undisturbed | resFz/BW resM (N·m) | off soles (mm)");
     for (f, (fb, fd)) in base.frames.iter().zip(&d.frames).enumerate() {
         let (b, o) = (&fb.feet[0], &fd.feet[0]);
         if b.force[2] > 0.02 || o.force[2] > 0.02 || fd.solver.attempts > 1 {
+            let off = if fd.solver.attempts > 1 {
+                match off_soles(model, &cs, fd, fb, &q[f], settings.friction_mu)? {
+                    Some(d) => format!("{:6.1}", d * 1000.0),
+                    None => "     -".into(),
+                }
+            } else {
+                "     -".into()
+            };
             println!(
-                "{f:5} {:5} {:5} {:6.3} {:6.3} {:6.3} {:6.3} {:5} {:5} | {} | {} | {:6.3} {:6.1} {:6.1} {:6.1}",
+                "{f:5} {:5} {:5} {:6.3} {:6.3} {:6.3} {:6.3} {:5} {:5} | {} | {} | {:6.3} {:6.1} {:6.1} {:6.1} | {off}",
                 fb.solver.attempts,
                 fd.solver.attempts,
                 b.force[2],

@@ -72,9 +72,13 @@ pub const FRAMES_RESIDUAL_FORCE: &str = "frames_residual_force";
 /// (frame by frame; [`i2s_biomech::dynamics::validate::NewResiduals`]).
 pub const FRAMES_NEW_RESIDUAL: &str = "frames_new_residual";
 
-/// Of [`FRAMES_NEW_RESIDUAL`], the frames whose demanded CoP lies outside the loaded
-/// feet's whole soles: no contact model on those soles balances them.
+/// Of [`FRAMES_NEW_RESIDUAL`], the frames no forces at the loaded feet's grid points
+/// balance, whatever their strength and speed
+/// ([`i2s_biomech::dynamics::validate::off_soles`]).
 pub const FRAMES_NEW_RESIDUAL_OFF_SOLE: &str = "frames_new_residual_off_sole";
+
+/// The largest CoP distance (mm) of those frames from what the soles can produce.
+pub const NEW_RESIDUAL_OFF_SOLE_MAX_MM: &str = "new_residual_off_sole_max_mm";
 
 pub fn solver_metrics(m: &mut BTreeMap<String, f64>, d: &DynamicsResult) {
     m.insert(FRAMES_TOTAL.into(), d.frames.len() as f64);

@@ -118,7 +118,7 @@ pub struct PipelineSettings {
     /// Strength of one contact point as a fraction of body weight.
     pub contact_strength_bw: f64,
     /// Lower and upper end of the contact height window, m (thesis eq. 3.1–3.4; default
-    /// `[−0.10, 0.05]`, the thesis prints `[−0.10, 0.03]`: why in
+    /// `[−0.10, 0.055]`, the thesis prints `[−0.10, 0.03]`: why in
     /// `i2s_biomech::dynamics::contact`).
     pub contact_height_window_m: [f64; 2],
     /// Velocity limit of the contact condition, m/s (default 0.65; thesis 0.5, AnyBody 0.8).

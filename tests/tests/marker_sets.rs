@@ -188,4 +188,39 @@ async fn a_relabelled_walk_with_a_marker_set_file_gives_the_built_in_metrics() {
     // gives .23 and −.36.
     let (fy, mx) = (a["r_fy"], a["r_mx"]);
     assert!(fy > 0.6 && mx > 0.15, "balanced trunk: r Fy {fy}, Mx {mx}");
+    // And README's lower-body rows are this job's numbers (printed to 3 decimals): a
+    // change of a shared default that moves them fails here until README is re-measured.
+    for (row, prefix) in [
+        ("| bundled | balanced (lower body), r |", "r"),
+        ("| bundled | balanced, e_R |", "eR"),
+    ] {
+        let readme = readme_row(row);
+        for (c, want) in ["fx", "fy", "fz", "mx", "my", "mz"].iter().zip(readme) {
+            let got = a[&format!("{prefix}_{c}")];
+            assert!(
+                (got - want).abs() <= 0.0005 + 1e-9,
+                "README row {row:?}: {prefix}_{c} is {got:.4} now, README says {want}"
+            );
+        }
+    }
+}
+
+/// The six numbers of the README table row that starts with `start`.
+fn readme_row(start: &str) -> Vec<f64> {
+    let text = std::fs::read_to_string(repo().join("README.md")).unwrap();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with(start))
+        .unwrap_or_else(|| panic!("README has no row {start:?}"));
+    let v: Vec<f64> = line[start.len()..]
+        .split('|')
+        .map(str::trim)
+        .filter(|c| !c.is_empty())
+        .map(|c| {
+            let c = c.replace('\u{2212}', "-");
+            c.parse().unwrap_or_else(|e| panic!("{start}: {c:?}: {e}"))
+        })
+        .collect();
+    assert_eq!(v.len(), 6, "{start}: {v:?}");
+    v
 }

@@ -31,8 +31,8 @@
 //! the upper one. Zero strength ⇒ the point gets no variables.
 //!
 //! # Defaults, and why (issue 13: tolerate foot posture as the thesis' model did)
-//! `[z_lo, z_hi] = [−0.10, 0.05]` m, `v_lim = 0.65` m/s, ratios `[0.8, 0.15]` (full
-//! strength to 4 cm and to 0.0975 m/s). The thesis prints `[−0.10, 0.03]` and 0.5 m/s
+//! `[z_lo, z_hi] = [−0.10, 0.055]` m, `v_lim = 0.65` m/s, ratios `[0.8, 0.15]` (full
+//! strength to 4.4 cm and to 0.0975 m/s). The thesis prints `[−0.10, 0.03]` and 0.5 m/s
 //! for its AnyBody model; the ratios are AnyBody's own (`Tools/GRFPrediction`, whose
 //! class defaults are `LimitDistHigh` 0.04 m and `LimitVelHigh` 0.8 m/s). Measured with
 //! the foot-posture grid (ankle plantarflexion × subtalar eversion offsets of ±15°) and the
@@ -42,8 +42,18 @@
 //!   rolls over its forefoot, which sits at −1…0 cm) the whole disturbed sole then lies
 //!   2.5–4 cm above the floor: with `z_hi = 0.03` no point is active, residual actuators
 //!   carry up to 1.2 BW and `r_fz` falls to .51. With `z_hi = 0.05` every frame keeps
-//!   active points; above 0.05 nothing changes any more (0.06, 0.08 measured).
-//! - The window's top barely moves the validation (r within .014, e_R within .009 on
+//!   active points, and the grid's mean and min r hardly change above it (0.055, 0.06,
+//!   0.08 measured).
+//! - What the top still decides is late single support on a dorsiflexed sole, whose
+//!   forefoot hangs 4–5 cm up while the demanded CoP moves forward under it: on the
+//!   thesis' walk 1 the most newly residual frames that forces on the soles could
+//!   balance ([`super::validate::NewResiduals`]) are 31 with `z_hi = 0.05` (apf −15°,
+//!   sev +15°), 16 with 0.055 and 8 with 0.06 (the bundled walk's 16 at 0.05 and
+//!   0.055), and walk 1's mean e_R of Fx falls from .0155 to .0148.
+//!   0.055 leaves every validation figure within .001 of 0.05's and the frames compared
+//!   unchanged; 0.06 moves the bundled walk's (Fx r +.015, e_R of Fy +.008, cone Mx r
+//!   −.007), which is why the default stops at 0.055.
+//! - The window's top barely moves the validation (r within .015, e_R within .009 on
 //!   the bundled walk, within .002 on the thesis' walks, 0.03 → 0.08): at heel strike and
 //!   toe-off the velocity condition decides, not the height.
 //! - A displaced sole also moves faster than the real one (it is off the real pivot), so
@@ -57,9 +67,14 @@
 //! What no window changes: a subtalar offset rolls the sole about the oblique subtalar
 //! axis, which shifts it 1–4 cm medio-laterally against the centre of pressure the
 //! whole-body dynamics demand. Where that point falls outside the disturbed sole, only a
-//! residual *moment* balances the frame (its residual force stays below 5 % BW); such
-//! frames are counted apart (`frames_residual_force`). AnyBody's model hides them in its
-//! always-on weak residuals.
+//! residual *moment* balances the frame (its residual force stays below 5 % BW; frames
+//! with a larger one are counted apart, `frames_residual_force`). Where no forces at the
+//! loaded feet's grid points — at any height and speed, of any strength — produce the
+//! demanded wrench, no contact model on these soles can balance the frame: the
+//! foot-posture report counts those frames ([`super::validate::new_residual_frames`]).
+//! They are 53 of the bundled walk's worst 68 newly residual frames (up to 33 mm of CoP
+//! off) and 56 of walk 1's worst 63 (up to 60 mm). AnyBody's model hides such frames in
+//! its always-on weak residuals.
 
 use nalgebra::Vector3;
 
@@ -71,7 +86,7 @@ use crate::model::{Model, Poses};
 pub const TRANSITION_RATIOS: [f64; 2] = [0.8, 0.15];
 
 /// Default height window `[z_lo, z_hi]`, m (module docs).
-pub const HEIGHT_WINDOW_M: [f64; 2] = [-0.10, 0.05];
+pub const HEIGHT_WINDOW_M: [f64; 2] = [-0.10, 0.055];
 
 /// Default velocity limit, m/s (module docs).
 pub const VELOCITY_LIMIT: f64 = 0.65;

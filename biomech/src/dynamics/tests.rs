@@ -279,9 +279,9 @@ fn model_in_the_air_needs_residuals_and_gets_no_contact_force() {
     assert!(r.eom_residual_rel < 1e-6);
 }
 
-/// The demanded CoP: standing, under the centre of mass (contacts alone); in the air,
-/// the same point from the residual actuators alone (force at the pelvis origin plus a
-/// moment), to rounding.
+/// The demanded CoP: standing, under the centre of mass (contacts alone); in the air and
+/// displaced, the same point from the residual actuators alone (their force acts at the
+/// pelvis origin, here 0.3 m and 0.2 m off the lab's), to rounding.
 #[test]
 fn the_demanded_cop_lies_under_the_centre_of_mass_when_static() {
     let (m, ms) = setup();
@@ -292,23 +292,36 @@ fn the_demanded_cop_lies_under_the_centre_of_mass_when_static() {
     let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
     let com = m.com(&poses);
     let c = validate::demanded_cop(&stand, &pelvis).unwrap();
-    assert!((c[0] - com.x).hypot(c[1] - com.y) < 0.005, "{c:?} vs {com}");
+    assert!((c[0] - com.x).hypot(c[1] - com.y) < 1e-4, "{c:?} vs {com}");
 
     let mut up = q;
+    up[0] += 0.3;
+    up[1] += 0.2;
     up[2] += 0.5;
     let air = solve_static(&m, &ms, up.clone(), &s);
     assert_eq!(air.solver.attempts, 2);
     let poses = m.forward(&up);
     let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
+    assert!(pelvis.x > 0.25 && pelvis.y > 0.15, "{pelvis}");
     let com = m.com(&poses);
     let c = validate::demanded_cop(&air, &pelvis).unwrap();
     assert!((c[0] - com.x).hypot(c[1] - com.y) < 1e-6, "{c:?} vs {com}");
+    // Without the residual force's arm the point would be off by the pelvis' offset.
+    let wrong = validate::demanded_cop(&air, &Vector3::zeros()).unwrap();
+    assert!(
+        (wrong[0] - com.x).hypot(wrong[1] - com.y) > 0.1,
+        "{wrong:?}"
+    );
 }
 
-/// `new_residual_frames` counts a frame that needs residuals only in the prediction, and
-/// calls it off the soles exactly when its demanded CoP lies beyond every sole point.
+/// `new_residual_frames` counts the frames that need residuals only in the prediction,
+/// and calls them off the soles exactly when forces on the loaded feet's points cannot
+/// produce the demanded wrench: a CoP 2 cm forward (under the feet) is on them; 10 cm
+/// beyond the foremost point is off by 10 cm (less the shear at the points' heights); a
+/// horizontal force beyond friction is off; a CoP under a foot without active points
+/// is off.
 #[test]
-fn new_residual_frames_tell_a_cop_off_the_soles_from_one_on_them() {
+fn new_residual_frames_tell_a_wrench_off_the_soles_from_one_on_them() {
     let (m, ms) = setup();
     let q = standing_pose(&m).unwrap();
     let s = crate::dynamics::DynamicsSettings::default();
@@ -317,23 +330,41 @@ fn new_residual_frames_tell_a_cop_off_the_soles_from_one_on_them() {
     let fz: f64 = base.feet.iter().map(|f| f.force_world_n[2]).sum();
     let set = ContactSet::myoleg(&m, 25).unwrap();
     let poses = m.forward(&q);
-    let front = (0..set.points.len())
+    let world: Vec<Vector3<f64>> = (0..set.points.len())
         .map(|i| set.world(&m, &poses, i))
+        .collect();
+    let front = world
+        .iter()
         .fold(Vector3::repeat(f64::NEG_INFINITY), |a, p| {
             if p.x > a.x {
-                p
+                *p
             } else {
                 a
             }
         });
+    let z_max = world.iter().map(|p| p.z.abs()).fold(0.0, f64::max);
     let com = m.com(&poses);
-    // A residual moment −M_y = Fz·dx moves the demanded CoP dx forward.
-    let shifted = |dx: f64| {
+    let mu = 0.5;
+    // A residual moment (−M_y, M_x) = Fz·(dx, dy) moves the demanded CoP by (dx, dy).
+    let shifted = |dx: f64, dy: f64| {
         let mut f = base.clone();
         f.solver.attempts = 2;
-        f.residual_moment_nm = [0.0, -fz * dx, 0.0];
+        f.residual_moment_nm = [fz * dy, -fz * dx, 0.0];
         f
     };
+    let left_y = {
+        let l: Vec<f64> = (0..set.points.len())
+            .filter(|&i| set.points[i].foot.index() == 1)
+            .map(|i| world[i].y)
+            .collect();
+        l.iter().sum::<f64>() / l.len() as f64
+    };
+    let mut sliding = shifted(0.0, 0.0);
+    sliding.residual_force_n = [fz, 0.0, 0.0];
+    let mut base_right_only = base.clone();
+    base_right_only.feet[1].active_points = 0;
+    let mut on_left = shifted(0.0, left_y - com.y);
+    on_left.feet[1].active_points = 0;
     let result = |frames: Vec<FrameResult>| DynamicsResult {
         frames_with_residuals: frames.iter().filter(|f| f.solver.attempts > 1).count(),
         frames,
@@ -348,24 +379,42 @@ fn new_residual_frames_tell_a_cop_off_the_soles_from_one_on_them() {
         native_fallbacks: 0,
         certified_infeasible: 0,
     };
-    let b = result(vec![base.clone(), base.clone(), base.clone()]);
-    // Frame 0 unchanged; frame 1 by 2 cm (still under the feet); frame 2 to 10 cm
-    // beyond the foremost sole point.
     let beyond = front.x - com.x + 0.10;
-    let o = result(vec![base.clone(), shifted(0.02), shifted(beyond)]);
-    let qs = vec![q.clone(), q.clone(), q];
-    let n = validate::new_residual_frames(&m, &set, &b, &o, &qs).unwrap();
-    assert_eq!((n.frames, n.outside_sole), (2, 1), "{n:?}");
-    // At least the 10 cm ahead of the foremost point, at most its distance to it.
+    let b = result(vec![
+        base.clone(),
+        base.clone(),
+        base.clone(),
+        base.clone(),
+        base_right_only,
+    ]);
+    let o = result(vec![
+        base.clone(),
+        shifted(0.02, 0.0),
+        shifted(beyond, 0.0),
+        sliding,
+        on_left,
+    ]);
+    let qs = vec![q.clone(); 5];
+    let n = validate::new_residual_frames(&m, &set, &b, &o, &qs, mu).unwrap();
+    assert_eq!((n.frames, n.outside_sole), (4, 3), "{n:?}");
+    let on = validate::off_soles(&m, &set, &o.frames[1], &b.frames[1], &q, mu).unwrap();
+    assert!(on.unwrap() < 1e-4, "{on:?}");
+    let slide = validate::off_soles(&m, &set, &o.frames[3], &b.frames[3], &q, mu).unwrap();
+    assert_eq!(slide, Some(f64::INFINITY));
+    // 10 cm ahead of the foremost point: at least that less what shear at the points'
+    // heights (≤ √2 μ |z|) can move the CoP, at most the distance to that point.
     let cop = validate::demanded_cop(&o.frames[2], &Vector3::zeros()).unwrap();
     let to_front = (cop[0] - front.x).hypot(cop[1] - front.y) * 1000.0;
+    let least = (0.10 - 2f64.sqrt() * mu * z_max) * 1000.0;
     assert!(
-        n.max_outside_mm > 100.0 - 0.01 && n.max_outside_mm <= to_front + 1e-9,
-        "{n:?}, {to_front} mm to the foremost point"
+        n.max_outside_mm >= least - 0.01 && n.max_outside_mm <= to_front + 0.01,
+        "{n:?}: between {least} and {to_front} mm"
     );
-    // Where the reference needed residuals too, the frame is not new.
-    let both = validate::new_residual_frames(&m, &set, &o, &o, &qs).unwrap();
+    // Where the reference needed residuals too, the frame is not new; series of other
+    // lengths are refused.
+    let both = validate::new_residual_frames(&m, &set, &o, &o, &qs, mu).unwrap();
     assert_eq!((both.frames, both.outside_sole), (0, 0));
+    assert!(validate::new_residual_frames(&m, &set, &b, &o, &qs[..4], mu).is_err());
 }
 
 #[test]

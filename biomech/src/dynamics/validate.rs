@@ -10,7 +10,6 @@ use serde::Serialize;
 use super::contact::ContactSet;
 use super::{foot_frame_output, DynamicsResult, FootResult, FrameResult};
 use crate::model::Model;
-use crate::numeric::hull;
 
 /// A measured per-foot reaction in one frame (lab frame).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -311,13 +310,13 @@ pub fn compare_predictions(
     PredictionAgreement { per_foot, mean }
 }
 
-/// The centre of pressure the frame's equations of motion demand of the ground, lab
-/// `(x, y)` on the ground plane `z = 0`: the net external wrench is the contact forces
-/// plus the pelvis residual actuators (force at the pelvis origin `pelvis_origin`, free
-/// moment), and its line of action crosses the plane where the horizontal moment
-/// vanishes, `p = (−M_y, M_x) / F_z` with `M` about the lab origin. `None` without an
-/// upward net force.
-pub fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> Option<[f64; 2]> {
+/// The net external wrench a solved frame's equations of motion demand of the ground:
+/// the contact forces plus the pelvis residual actuators (force at the pelvis origin
+/// `pelvis_origin`, free moment), as force (N) and moment about the lab origin (N·m).
+pub fn demanded_wrench(
+    frame: &FrameResult,
+    pelvis_origin: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
     let fr = Vector3::from(frame.residual_force_n);
     let (mut f, mut m) = (
         fr,
@@ -328,66 +327,196 @@ pub fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> Option
         f += fc;
         m += Vector3::from(c.position).cross(&fc);
     }
+    (f, m)
+}
+
+/// The centre of pressure of [`demanded_wrench`] on the ground plane `z = 0`, lab `(x,
+/// y)`: where its line of action crosses the plane, `p = (−M_y, M_x) / F_z` with `M`
+/// about the lab origin. `None` without an upward net force.
+pub fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> Option<[f64; 2]> {
+    let (f, m) = demanded_wrench(frame, pelvis_origin);
     (f.z > 0.0).then(|| [-m.y / f.z, m.x / f.z])
 }
+
+/// A demanded CoP this far from what the soles can produce (m) counts as off them
+/// ([`NewResiduals::outside_sole`]): far above the solver's accuracy.
+pub const OFF_SOLE_TOLERANCE_M: f64 = 0.001;
 
 /// Frames where a prediction needed the pelvis residual actuators and the reference
 /// prediction did not, and how many of them no contact model on these soles could
 /// have balanced.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct NewResiduals {
-    /// Frames solved with residual actuators in the prediction and without in the
-    /// reference.
+    /// Frames solved (status ok) with residual actuators in the prediction and without
+    /// in the reference.
     pub frames: usize,
-    /// Of those, the frames whose [`demanded_cop`] lies outside the convex hull of the
-    /// ground projection of **every** point of the loaded feet's grids, at whatever
-    /// height or speed (a foot is loaded when it has active points in either
-    /// prediction): contact forces on these soles cannot produce that CoP, so only a
-    /// residual moment balances the frame.
+    /// Of those, the frames that [`off_soles`] certifies: no forces at the loaded feet's
+    /// grid points — at any height and speed, of any strength, inside a friction cone
+    /// that contains every friction model's set — produce the demanded wrench to within
+    /// [`OFF_SOLE_TOLERANCE_M`] of CoP. No contact model on these soles balances them.
+    /// (A frame without an upward net force or a loaded foot is not counted here.)
     pub outside_sole: usize,
-    /// Largest distance of such a CoP outside the hull, mm (0 without one).
+    /// Largest [`off_soles`] distance among them, mm (0 without one).
     pub max_outside_mm: f64,
 }
 
+/// How far the [`demanded_wrench`] of `frame` is from anything contact forces at the
+/// loaded feet's grid points can produce, as a CoP distance (m): the least moment
+/// residual `‖M_c − Σ (p_i − c) × f_i‖` over forces with `Σ f_i = F` divided by `F_z`
+/// (a second-order cone program, Clarabel), 0 where they can. The points: every grid
+/// point of a loaded foot (one with active points in `frame` or in `reference`, the
+/// same frame of another prediction) where the kinematics put it — whatever its height
+/// and speed, with unbounded strength and friction in the cone `‖f_t‖ ≤ √2 μ f_n`,
+/// which contains the cone, the pyramid and the five actuators of coefficient `μ`:
+/// the most any contact model on these soles could do, so what it cannot do no
+/// thresholds or strengths change. (Shear at a point's height moves the CoP on the
+/// floor, so the points' floor outline alone would not decide it.) Infinite where no
+/// such forces give `F` itself (friction); `None` without an upward net force or a
+/// loaded foot. `q` is the frame's coordinates, `set` the contact grid.
+pub fn off_soles(
+    model: &Model,
+    set: &ContactSet,
+    frame: &FrameResult,
+    reference: &FrameResult,
+    q: &[f64],
+    mu: f64,
+) -> crate::model::Result<Option<f64>> {
+    let pelvis = model.body_id("pelvis")?;
+    let poses = model.forward(q);
+    let (f, m) = demanded_wrench(frame, &poses.body[pelvis].translation.vector);
+    let loaded = |i: usize| frame.feet[i].active_points > 0 || reference.feet[i].active_points > 0;
+    let pts: Vec<Vector3<f64>> = (0..set.points.len())
+        .filter(|&i| loaded(set.points[i].foot.index()))
+        .map(|i| set.world(model, &poses, i))
+        .collect();
+    if f.z <= 0.0 || pts.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(
+        least_moment_residual(&pts, &f, &m, mu * 2f64.sqrt()) / f.z,
+    ))
+}
+
+/// `min ‖r‖` over forces `f_i` at `pts` in the cone `‖(f_x, f_y)‖ ≤ mu f_z` with `Σ f_i =
+/// f` and `Σ p_i × f_i + r = m` (moments about the lab origin), N·m; infinite when no
+/// such forces give `f`. Solved about the points' centroid in body-weight-free units
+/// (forces / `f_z`).
+fn least_moment_residual(pts: &[Vector3<f64>], f: &Vector3<f64>, m: &Vector3<f64>, mu: f64) -> f64 {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+    };
+    let n = pts.len();
+    let c = pts.iter().sum::<Vector3<f64>>() / n as f64;
+    let s = f.z;
+    let (fs, ms) = (f / s, (m - c.cross(f)) / s);
+    // x = [f_1 … f_n (3 each), r (3), t]; minimise t.
+    let nx = 3 * n + 4;
+    let (ir, it) = (3 * n, 3 * n + 3);
+    let mut cols: Vec<Vec<(usize, f64)>> = vec![Vec::new(); nx];
+    // Rows 0–2: Σ f_i = f; rows 3–5: Σ (p_i − c) × f_i + r = m_c (zero cone, s = b − Ax).
+    for (i, p) in pts.iter().enumerate() {
+        let a = p - c;
+        for k in 0..3 {
+            let mut e = Vector3::zeros();
+            e[k] = 1.0;
+            let col = &mut cols[3 * i + k];
+            col.push((k, 1.0));
+            let mx = a.cross(&e);
+            for j in 0..3 {
+                if mx[j] != 0.0 {
+                    col.push((3 + j, mx[j]));
+                }
+            }
+        }
+    }
+    for k in 0..3 {
+        cols[ir + k].push((3 + k, 1.0));
+    }
+    // Rows 6–9: (t, r) in the second-order cone.
+    cols[it].push((6, -1.0));
+    for k in 0..3 {
+        cols[ir + k].push((7 + k, -1.0));
+    }
+    // Rows 10 + 3i …: (μ f_z, f_x, f_y) of each point in the second-order cone.
+    for i in 0..n {
+        let r0 = 10 + 3 * i;
+        cols[3 * i + 2].push((r0, -mu));
+        cols[3 * i].push((r0 + 1, -1.0));
+        cols[3 * i + 1].push((r0 + 2, -1.0));
+    }
+    let rows = 10 + 3 * n;
+    let mut b = vec![0.0; rows];
+    b[..3].copy_from_slice(fs.as_slice());
+    b[3..6].copy_from_slice(ms.as_slice());
+    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+    for col in &mut cols {
+        col.sort_unstable_by_key(|e| e.0);
+        for &(r, v) in col.iter() {
+            rowval.push(r);
+            nzval.push(v);
+        }
+        colptr.push(rowval.len());
+    }
+    let a = CscMatrix::new(rows, nx, colptr, rowval, nzval);
+    let p = CscMatrix::zeros((nx, nx));
+    let mut qv = vec![0.0; nx];
+    qv[it] = 1.0;
+    let mut cones = vec![
+        SupportedConeT::ZeroConeT(6),
+        SupportedConeT::SecondOrderConeT(4),
+    ];
+    cones.extend((0..n).map(|_| SupportedConeT::SecondOrderConeT(3)));
+    let settings = DefaultSettings {
+        verbose: false,
+        ..DefaultSettings::default()
+    };
+    let Ok(mut solver) = DefaultSolver::new(&p, &qv, &a, &b, &cones, settings) else {
+        return f64::NAN;
+    };
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => solver.solution.x[it].max(0.0) * s,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => f64::INFINITY,
+        _ => f64::NAN,
+    }
+}
+
 /// See [`NewResiduals`]. `q` are the prediction's coordinates per frame (the poses of
-/// its soles), `set` the contact grid it was solved with.
+/// its soles), `set` the contact grid it was solved with and `mu` its friction
+/// coefficient. The three series must have one entry per frame.
 pub fn new_residual_frames(
     model: &Model,
     set: &ContactSet,
     base: &DynamicsResult,
     other: &DynamicsResult,
     q: &[Vec<f64>],
+    mu: f64,
 ) -> crate::model::Result<NewResiduals> {
-    let pelvis = model.body_id("pelvis")?;
+    if base.frames.len() != other.frames.len() || q.len() != other.frames.len() {
+        return Err(crate::model::ModelError::Input(format!(
+            "new_residual_frames: {} reference frames, {} predicted, {} coordinate rows",
+            base.frames.len(),
+            other.frames.len(),
+            q.len()
+        )));
+    }
     let mut out = NewResiduals {
         frames: 0,
         outside_sole: 0,
         max_outside_mm: 0.0,
     };
     for ((fb, fo), qk) in base.frames.iter().zip(&other.frames).zip(q) {
-        if fo.solver.attempts < 2 || fb.solver.attempts > 1 {
+        if fo.solver.attempts < 2 || fb.solver.attempts > 1 || !fo.solver.status.ok() {
             continue;
         }
         out.frames += 1;
-        let poses = model.forward(qk);
-        let Some(cop) = demanded_cop(fo, &poses.body[pelvis].translation.vector) else {
-            continue;
-        };
-        let loaded = |i: usize| fb.feet[i].active_points > 0 || fo.feet[i].active_points > 0;
-        let sole: Vec<hull::P2> = (0..set.points.len())
-            .filter(|&i| loaded(set.points[i].foot.index()))
-            .map(|i| {
-                let p = set.world(model, &poses, i);
-                [p.x, p.y]
-            })
-            .collect();
-        if sole.is_empty() {
-            continue;
-        }
-        let d = hull::distance_outside(&hull::convex_hull(&sole), cop);
-        if d > 0.0 {
+        let d = off_soles(model, set, fo, fb, qk, mu)?;
+        if let Some(d) = d.filter(|d| *d > OFF_SOLE_TOLERANCE_M) {
             out.outside_sole += 1;
-            out.max_outside_mm = out.max_outside_mm.max(d * 1000.0);
+            if d.is_finite() {
+                out.max_outside_mm = out.max_outside_mm.max(d * 1000.0);
+            }
         }
     }
     Ok(out)

@@ -1,9 +1,7 @@
 //! Numeric building blocks shared by the stages: the zero-phase Butterworth low-pass
-//! ([`filter`]), cubic splines ([`spline`]), the statistics ([`stats`]) and planar convex
-//! hulls ([`hull`]).
+//! ([`filter`]), cubic splines ([`spline`]) and the statistics ([`stats`]).
 
 pub mod filter;
-pub mod hull;
 pub mod spline;
 pub mod stats;
 

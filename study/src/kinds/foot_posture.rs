@@ -12,9 +12,15 @@
 //! validation against the plates. Axes: `apf_deg` and `sev_deg` (both required), and
 //! any `[pipeline]` setting.
 //!
-//! Report: the sample statistics per metric. Plots: heat maps of `r_fz`, `eR_fz`,
-//! `r_my` and the CoP deviations over the two offsets (thesis figures 4.5–4.6 style),
-//! one per combination of the other swept parameters.
+//! Frame by frame, the frames that newly need the residual actuators
+//! (`frames_new_residual`) and of those the ones no forces on the loaded feet's grid
+//! points could balance (`frames_new_residual_off_sole`, the largest CoP distance
+//! `new_residual_off_sole_max_mm`; `validate::new_residual_frames`).
+//!
+//! Report: tables 4.2–4.4 beside the thesis', the residual-actuator counts, and the
+//! sample statistics per metric. Plots: heat maps of `r_fz`, `eR_fz`, `r_my`, the CoP
+//! deviations and the two residual counts over the two offsets (thesis figures 4.5–4.6
+//! style), one per combination of the other swept parameters.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -37,12 +43,14 @@ use crate::{plots, report, Error, Result};
 pub const OFFSET_AXES: [&str; 2] = ["apf_deg", "sev_deg"];
 
 /// Metrics drawn as heat maps over the two offsets.
-pub const HEAT_MAP_METRICS: [&str; 5] = [
+pub const HEAT_MAP_METRICS: [&str; 7] = [
     metrics::R_FZ,
     "eR_fz",
     "r_my",
     metrics::COP_DEV_AP_MM,
     metrics::COP_DEV_ML_MM,
+    metrics::FRAMES_NEW_RESIDUAL,
+    metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE,
 ];
 
 /// The `foot_posture` kind.
@@ -319,7 +327,7 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
             ) {
                 let _ = writeln!(
                     s,
-                    "  most frames newly needing them: {n_all} ({:.1} %, {}); newly with a residual force > {:.0} % BW: {n_force} ({:.1} %, {})",
+                    "  most more frames with them than undisturbed: {n_all} ({:.1} %, {}); with a residual force > {:.0} % BW: {n_force} ({:.1} %, {})",
                     100.0 * n_all / total,
                     at(r_all),
                     100.0 * metrics::RESIDUAL_FORCE_BW,
@@ -327,7 +335,7 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                     at(r_force)
                 );
             }
-            // Frame by frame, and the frames the soles' geometry forces on any contact model.
+            // Frame by frame, and the frames no forces on the loaded soles can balance.
             let most = |f: &dyn Fn(&ExportRow) -> Option<f64>| {
                 group
                     .iter()
@@ -336,23 +344,26 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
             };
             let new = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL);
             let off = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE);
-            if let (Some((n, r_n)), Some((k, r_k)), Some((mm, _))) = (
+            let far = |r: &ExportRow| metric(r, metrics::NEW_RESIDUAL_OFF_SOLE_MAX_MM);
+            if let (Some((n, r_n)), Some((k, r_k)), Some((mm, r_mm))) = (
                 most(&new),
                 most(&|r: &ExportRow| Some(new(r)? - off(r)?)),
-                most(&|r: &ExportRow| metric(r, "new_residual_off_sole_max_mm")),
+                most(&far),
             ) {
                 let _ = writeln!(
                     s,
-                    "  frame by frame: most newly needing them {n} ({:.1} %, {}), {} of them with the demanded CoP outside the loaded feet's whole soles (no contact on them can carry those; up to {mm:.0} mm outside on the grid)",
+                    "  frame by frame, most newly needing them: {n} ({:.1} %, {}); {} of them off the soles (no forces on the loaded feet's grid points, at any height, speed and strength, balance them), up to {:.0} mm there",
                     100.0 * n / total,
                     at(r_n),
-                    off(r_n).unwrap_or(f64::NAN)
+                    off(r_n).unwrap_or(f64::NAN),
+                    far(r_n).unwrap_or(f64::NAN)
                 );
                 let _ = writeln!(
                     s,
-                    "  newly needing them with the demanded CoP on the soles: most {k} ({:.1} %, {})",
+                    "  the most newly needing them that forces on the soles could balance: {k} ({:.1} %, {}); farthest off the soles on the grid: {mm:.0} mm ({})",
                     100.0 * k / total,
-                    at(r_k)
+                    at(r_k),
+                    at(r_mm)
                 );
             }
         }
@@ -424,18 +435,21 @@ pub fn foot_posture_job(
     metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
     metrics::solver_metrics(&mut m, &d);
     // Frame by frame: which frames newly need the residual actuators, and how many of
-    // them because the demanded CoP lies off the disturbed soles altogether.
+    // them no forces on the loaded soles could balance.
     let model = &ctx.dynamics_model;
     let set = ContactSet::myoleg(model, settings.contact_points_per_foot)
         .map_err(|e| Error::input(format!("{}: contact grid: {e}", ctx.trial.source)))?;
-    let new = validate::new_residual_frames(model, &set, &base, &d, &q)
+    let new = validate::new_residual_frames(model, &set, &base, &d, &q, settings.friction_mu)
         .map_err(|e| Error::input(format!("{}: {e}", ctx.trial.source)))?;
     m.insert(metrics::FRAMES_NEW_RESIDUAL.into(), new.frames as f64);
     m.insert(
         metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE.into(),
         new.outside_sole as f64,
     );
-    m.insert("new_residual_off_sole_max_mm".into(), new.max_outside_mm);
+    m.insert(
+        metrics::NEW_RESIDUAL_OFF_SOLE_MAX_MM.into(),
+        new.max_outside_mm,
+    );
     Ok(JobOutput {
         metrics: m,
         artifact: Some(metrics::curves_csv(ctx, &d)),
