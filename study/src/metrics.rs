@@ -42,6 +42,11 @@ pub fn insert_cop(m: &mut BTreeMap<String, f64>, d: Option<validate::CopDeviatio
     m.insert(COP_DEV_ABS_ML_MM.into(), v(|d| d.abs_ml_mm));
 }
 
+/// Mean absolute CoP deviations over the frames both predictions balance without the
+/// residual actuators (where contact forces alone place the CoP), mm.
+pub const COP_DEV_ABS_AP_MM_FREE: &str = "cop_dev_abs_ap_mm_free";
+pub const COP_DEV_ABS_ML_MM_FREE: &str = "cop_dev_abs_ml_mm_free";
+
 /// `<prefix>_<component c><suffix>`, e.g. `r_fz_right`.
 pub fn name(prefix: &str, c: usize, suffix: &str) -> String {
     format!("{prefix}_{}{suffix}", COMPONENTS[c])

@@ -541,6 +541,17 @@ pub fn cop_deviation(
     feet: &[usize],
     min_fz_bw: f64,
 ) -> Option<CopDeviation> {
+    cop_deviation_where(base, other, feet, min_fz_bw, |_, _| true)
+}
+
+/// [`cop_deviation`] over the frames `(reference, prediction)` that `keep` accepts.
+pub fn cop_deviation_where(
+    base: &DynamicsResult,
+    other: &DynamicsResult,
+    feet: &[usize],
+    min_fz_bw: f64,
+    keep: impl Fn(&FrameResult, &FrameResult) -> bool,
+) -> Option<CopDeviation> {
     let mut d = CopDeviation {
         abs_ap_mm: 0.0,
         abs_ml_mm: 0.0,
@@ -549,7 +560,7 @@ pub fn cop_deviation(
         n: 0,
     };
     for (fb, fo) in base.frames.iter().zip(&other.frames) {
-        if !fb.solver.status.ok() || !fo.solver.status.ok() {
+        if !fb.solver.status.ok() || !fo.solver.status.ok() || !keep(fb, fo) {
             continue;
         }
         for &f in feet {

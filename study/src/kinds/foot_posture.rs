@@ -29,6 +29,7 @@ use serde_json::Value;
 
 use i2s_biomech::dynamics::contact::ContactSet;
 use i2s_biomech::dynamics::validate;
+use i2s_biomech::dynamics::FrameResult;
 
 use super::Kind;
 use crate::context::{ContextCache, TrialContext};
@@ -291,6 +292,13 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                 iv(ap),
                 iv(ml)
             );
+            let _ = writeln!(
+                s,
+                "  {:<46}{:>8.2}{:>18.2}",
+                "  frames without residual actuators only",
+                r_with(p, metrics::COP_DEV_ABS_AP_MM_FREE),
+                r_with(p, metrics::COP_DEV_ABS_ML_MM_FREE)
+            );
         }
         // Residual actuators against the undisturbed prediction of the same group.
         let base = rows.iter().find(|r| {
@@ -433,6 +441,19 @@ pub fn foot_posture_job(
         }
     }
     metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
+    // The same over the frames contact forces alone balance in both: where the
+    // disturbed sole cannot carry the demanded CoP, its CoP sits at the sole's edge.
+    let free =
+        |fb: &FrameResult, fo: &FrameResult| fb.solver.attempts == 1 && fo.solver.attempts == 1;
+    let cf = validate::cop_deviation_where(&base, &d, &[foot], min_fz, free);
+    m.insert(
+        metrics::COP_DEV_ABS_AP_MM_FREE.into(),
+        cf.map_or(f64::NAN, |c| c.abs_ap_mm),
+    );
+    m.insert(
+        metrics::COP_DEV_ABS_ML_MM_FREE.into(),
+        cf.map_or(f64::NAN, |c| c.abs_ml_mm),
+    );
     metrics::solver_metrics(&mut m, &d);
     // Frame by frame: which frames newly need the residual actuators, and how many of
     // them no forces on the loaded soles could balance.
