@@ -258,12 +258,18 @@ fn build(pr: &FrameProblem, shape: &Shape) -> Built {
     let m_rows = row;
     // P: diagonal, upper triangle; keep every diagonal entry (zeros too) for reuse.
     let p = CscMatrix::new(l.n, l.n, (0..=l.n).collect(), (0..l.n).collect(), pdiag);
-    let mut colptr = Vec::with_capacity(l.n + 1);
+    let a = csc_from_columns(m_rows, &mut cols);
+    Built { p, q, a, b, cones }
+}
+
+/// A sparse matrix of `rows` rows from its columns' `(row, value)` entries (sorted here).
+pub(super) fn csc_from_columns(rows: usize, cols: &mut [Vec<(usize, f64)>]) -> CscMatrix<f64> {
     let nnz: usize = cols.iter().map(|c| c.len()).sum();
+    let mut colptr = Vec::with_capacity(cols.len() + 1);
     let mut rowval = Vec::with_capacity(nnz);
     let mut nzval = Vec::with_capacity(nnz);
     colptr.push(0);
-    for c in &mut cols {
+    for c in cols.iter_mut() {
         c.sort_unstable_by_key(|e| e.0);
         for &(r, v) in c.iter() {
             rowval.push(r);
@@ -271,8 +277,7 @@ fn build(pr: &FrameProblem, shape: &Shape) -> Built {
         }
         colptr.push(rowval.len());
     }
-    let a = CscMatrix::new(m_rows, l.n, colptr, rowval, nzval);
-    Built { p, q, a, b, cones }
+    CscMatrix::new(rows, cols.len(), colptr, rowval, nzval)
 }
 
 fn settings() -> DefaultSettings<f64> {

@@ -449,16 +449,7 @@ fn least_moment_residual(pts: &[Vector3<f64>], f: &Vector3<f64>, m: &Vector3<f64
     let mut b = vec![0.0; rows];
     b[..3].copy_from_slice(fs.as_slice());
     b[3..6].copy_from_slice(ms.as_slice());
-    let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
-    for col in &mut cols {
-        col.sort_unstable_by_key(|e| e.0);
-        for &(r, v) in col.iter() {
-            rowval.push(r);
-            nzval.push(v);
-        }
-        colptr.push(rowval.len());
-    }
-    let a = CscMatrix::new(rows, nx, colptr, rowval, nzval);
+    let a = super::recruit::csc_from_columns(rows, &mut cols);
     let p = CscMatrix::zeros((nx, nx));
     let mut qv = vec![0.0; nx];
     qv[it] = 1.0;
