@@ -53,7 +53,7 @@
 use nalgebra::{DMatrix, DVector, Vector3};
 
 use super::contact::{point_states, ContactSet, ContactSettings};
-use super::inverse::{body_motion, chain_columns, newton_euler_wrench};
+use super::inverse::{body_motion, chain_columns, cop_at_height, newton_euler_wrench};
 use crate::model::{Model, ModelError, Result};
 use crate::numeric::spline::{CubicSpline, State, TrajectorySpline};
 
@@ -245,12 +245,7 @@ impl<'a> Demand<'a> {
         let [f0, m0] = fr.fixed;
         let f = fm + f0;
         let mo = mm + m0 + (fr.origin - o).cross(&f0);
-        let dz = o.z - fr.z;
-        Vector3::new(
-            o.x - (mo.y + dz * f.x) / f.z,
-            o.y - (dz * f.y - mo.x) / f.z,
-            fr.z,
-        )
+        cop_at_height(&f, &mo, &o, fr.z)
     }
 
     /// The demanded CoP at every frame of the unbalanced trajectory.

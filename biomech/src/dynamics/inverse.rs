@@ -232,6 +232,19 @@ pub fn equations_of_motion(
     EquationsOfMotion { mass, bias, motion }
 }
 
+/// Where the line of action of a wrench (force `f`, moment `m` about the point `o`)
+/// crosses the horizontal plane at height `z`, lab frame: the point of that plane about
+/// which the moment has no horizontal part, `m + (o − p) × f` with `p_z = z` (the centre
+/// of pressure of a ground reaction). Needs `f_z ≠ 0`.
+pub fn cop_at_height(f: &Vector3<f64>, m: &Vector3<f64>, o: &Vector3<f64>, z: f64) -> Vector3<f64> {
+    let dz = o.z - z;
+    Vector3::new(
+        o.x - (m.y + dz * f.x) / f.z,
+        o.y - (dz * f.y - m.x) / f.z,
+        z,
+    )
+}
+
 /// Net external wrench a set of bodies needs for their motion (Newton–Euler): the force
 /// `F = Σ_i m_i (a_i − g)` and the moment about `point`
 /// `M = Σ_i (c_i − point) × m_i (a_i − g) + Θ_i α_i + ω_i × Θ_i ω_i`, over the massive

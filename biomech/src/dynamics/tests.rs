@@ -279,6 +279,14 @@ fn model_in_the_air_needs_residuals_and_gets_no_contact_force() {
     assert!(r.eom_residual_rel < 1e-6);
 }
 
+/// The floor CoP of a solved frame's [`validate::demanded_wrench`], lab `(x, y)`.
+fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> [f64; 2] {
+    let (f, m) = validate::demanded_wrench(frame, pelvis_origin);
+    assert!(f.z > 0.0, "no upward net force: {f}");
+    let c = inverse::cop_at_height(&f, &m, &Vector3::zeros(), 0.0);
+    [c.x, c.y]
+}
+
 /// The demanded CoP: standing, under the centre of mass (contacts alone); in the air and
 /// displaced, the same point from the residual actuators alone (their force acts at the
 /// pelvis origin, here 0.3 m and 0.2 m off the lab's), to rounding.
@@ -291,7 +299,7 @@ fn the_demanded_cop_lies_under_the_centre_of_mass_when_static() {
     let poses = m.forward(&q);
     let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
     let com = m.com(&poses);
-    let c = validate::demanded_cop(&stand, &pelvis).unwrap();
+    let c = demanded_cop(&stand, &pelvis);
     assert!((c[0] - com.x).hypot(c[1] - com.y) < 1e-4, "{c:?} vs {com}");
 
     let mut up = q;
@@ -304,10 +312,10 @@ fn the_demanded_cop_lies_under_the_centre_of_mass_when_static() {
     let pelvis = poses.body[m.body_id("pelvis").unwrap()].translation.vector;
     assert!(pelvis.x > 0.25 && pelvis.y > 0.15, "{pelvis}");
     let com = m.com(&poses);
-    let c = validate::demanded_cop(&air, &pelvis).unwrap();
+    let c = demanded_cop(&air, &pelvis);
     assert!((c[0] - com.x).hypot(c[1] - com.y) < 1e-6, "{c:?} vs {com}");
     // Without the residual force's arm the point would be off by the pelvis' offset.
-    let wrong = validate::demanded_cop(&air, &Vector3::zeros()).unwrap();
+    let wrong = demanded_cop(&air, &Vector3::zeros());
     assert!(
         (wrong[0] - com.x).hypot(wrong[1] - com.y) > 0.1,
         "{wrong:?}"
@@ -403,7 +411,7 @@ fn new_residual_frames_tell_a_wrench_off_the_soles_from_one_on_them() {
     assert_eq!(slide, Some(f64::INFINITY));
     // 10 cm ahead of the foremost point: at least that less what shear at the points'
     // heights (≤ √2 μ |z|) can move the CoP, at most the distance to that point.
-    let cop = validate::demanded_cop(&o.frames[2], &Vector3::zeros()).unwrap();
+    let cop = demanded_cop(&o.frames[2], &Vector3::zeros());
     let to_front = (cop[0] - front.x).hypot(cop[1] - front.y) * 1000.0;
     let least = (0.10 - 2f64.sqrt() * mu * z_max) * 1000.0;
     assert!(

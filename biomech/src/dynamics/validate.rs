@@ -330,14 +330,6 @@ pub fn demanded_wrench(
     (f, m)
 }
 
-/// The centre of pressure of [`demanded_wrench`] on the ground plane `z = 0`, lab `(x,
-/// y)`: where its line of action crosses the plane, `p = (−M_y, M_x) / F_z` with `M`
-/// about the lab origin. `None` without an upward net force.
-pub fn demanded_cop(frame: &FrameResult, pelvis_origin: &Vector3<f64>) -> Option<[f64; 2]> {
-    let (f, m) = demanded_wrench(frame, pelvis_origin);
-    (f.z > 0.0).then(|| [-m.y / f.z, m.x / f.z])
-}
-
 /// A demanded CoP this far from what the soles can produce (m) counts as off them
 /// ([`NewResiduals::outside_sole`]): far above the solver's accuracy.
 pub const OFF_SOLE_TOLERANCE_M: f64 = 0.001;

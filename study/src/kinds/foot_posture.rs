@@ -223,14 +223,10 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
         }
         // The other foot, and both feet's mean (the I2S kinds' headline form): what the
         // perturbed foot stops carrying in double support the other one carries.
-        let mean_of = |k: &str| {
-            let v = col(k);
-            v.iter().sum::<f64>() / v.len() as f64
-        };
-        for kind in ["r", "eR"] {
+        for (kind, own) in [("r", &sr), ("eR", &se)] {
             let other: [f64; 6] =
-                std::array::from_fn(|c| mean_of(&metrics::name(kind, c, "_other")));
-            let own: [f64; 6] = std::array::from_fn(|c| mean_of(&metrics::name(kind, c, "")));
+                std::array::from_fn(|c| summary(&col(&metrics::name(kind, c, "_other")))[0]);
+            let own: [f64; 6] = std::array::from_fn(|c| own[c][0]);
             let label = if kind == "r" { "r" } else { "e_R" };
             line(&mut s, &format!("{label} x̄ the other foot"), other);
             line(
@@ -314,12 +310,15 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
             let b_all = metric(b, metrics::FRAMES_WITH_RESIDUALS).unwrap_or(0.0);
             let b_force = metric(b, metrics::FRAMES_RESIDUAL_FORCE).unwrap_or(0.0);
             let total = metric(b, metrics::FRAMES_TOTAL).unwrap_or(f64::NAN);
-            let worst = |k: &str, base: f64| {
+            // The largest value of `f` over the grid, and where.
+            let most = |f: &dyn Fn(&ExportRow) -> Option<f64>| {
                 group
                     .iter()
-                    .filter_map(|r| metric(r, k).map(|v| (v - base, *r)))
+                    .filter_map(|r| f(r).map(|v| (v, *r)))
                     .max_by(|a, b| a.0.total_cmp(&b.0))
             };
+            let more_than =
+                |k: &'static str, base: f64| move |r: &ExportRow| Some(metric(r, k)? - base);
             let at = |r: &ExportRow| {
                 let g = |p: &str| r.params.get(p).and_then(Value::as_f64).unwrap_or(f64::NAN);
                 format!("apf {:+} sev {:+}", g("apf_deg"), g("sev_deg"))
@@ -330,8 +329,8 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                 100.0 * metrics::RESIDUAL_FORCE_BW
             );
             if let (Some((n_all, r_all)), Some((n_force, r_force))) = (
-                worst(metrics::FRAMES_WITH_RESIDUALS, b_all),
-                worst(metrics::FRAMES_RESIDUAL_FORCE, b_force),
+                most(&more_than(metrics::FRAMES_WITH_RESIDUALS, b_all)),
+                most(&more_than(metrics::FRAMES_RESIDUAL_FORCE, b_force)),
             ) {
                 let _ = writeln!(
                     s,
@@ -344,12 +343,6 @@ fn thesis_tables(rows: &[ExportRow]) -> String {
                 );
             }
             // Frame by frame, and the frames no forces on the loaded soles can balance.
-            let most = |f: &dyn Fn(&ExportRow) -> Option<f64>| {
-                group
-                    .iter()
-                    .filter_map(|r| f(r).map(|v| (v, *r)))
-                    .max_by(|a, b| a.0.total_cmp(&b.0))
-            };
             let new = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL);
             let off = |r: &ExportRow| metric(r, metrics::FRAMES_NEW_RESIDUAL_OFF_SOLE);
             let far = |r: &ExportRow| metric(r, metrics::NEW_RESIDUAL_OFF_SOLE_MAX_MM);
@@ -443,8 +436,7 @@ pub fn foot_posture_job(
     metrics::insert_cop(&mut m, validate::cop_deviation(&base, &d, &[foot], min_fz));
     // The same over the frames contact forces alone balance in both: where the
     // disturbed sole cannot carry the demanded CoP, its CoP sits at the sole's edge.
-    let free =
-        |fb: &FrameResult, fo: &FrameResult| fb.solver.attempts == 1 && fo.solver.attempts == 1;
+    let free = |fb: &FrameResult, fo: &FrameResult| fb.residual_free() && fo.residual_free();
     let cf = validate::cop_deviation_where(&base, &d, &[foot], min_fz, free);
     m.insert(
         metrics::COP_DEV_ABS_AP_MM_FREE.into(),
