@@ -334,7 +334,7 @@ pub fn report(rows: &[ExportRow]) -> String {
     );
     s.push_str(&report::components_head(34, 8));
     let line = |s: &mut String, label: &str, v: [f64; 6]| {
-        s.push_str(&report::components_line(label, &v, 34, 8, 2));
+        s.push_str(&report::components_line(label, &v, 34, 8, 3));
     };
     for (config, table) in THESIS_4_7_4_8 {
         for (i, seg) in SEGMENTS.iter().enumerate() {

@@ -400,8 +400,9 @@ fn activation_metrics(
 
 /// The report of an I2S study: per group of samples (systematic: segment and
 /// configuration; Monte Carlo: all), x̄ x̃ x̌ x̂ s and the 95 % bootstrap CI of x̄ for r and
-/// e_R per component (thesis tables 4.5/4.6, 4.9/4.10), and, where the samples vary
-/// them, r(|θ_seg|, e_R) and r(|θ_lat|, e_R) per component (tables 4.7/4.8).
+/// e_R per component (thesis tables 4.5/4.6, 4.9/4.10) and the total activation r. (A
+/// systematic study's r(|θ_seg|, e_R) and r(|θ_lat|, e_R), tables 4.7/4.8, are printed
+/// beside the thesis' by [`crate::findings::report`].)
 pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
     use crate::job::JobState;
     use i2s_biomech::numeric::stats::{bootstrap_ci, summary};
@@ -503,23 +504,6 @@ pub fn report(rows: &[crate::job::ExportRow], group_by: &[&str]) -> String {
                 })
                 .collect();
             let _ = writeln!(s, "{:<12}{}", format!("{prefix} CI95 x̄"), ci.join(""));
-        }
-        for (axis, label) in [("theta_seg_deg", "|θ_seg|"), ("theta_lat_deg", "|θ_lat|")] {
-            let thetas: Vec<f64> = rs
-                .iter()
-                .filter_map(|r| r.params.get(axis)?.as_f64())
-                .map(f64::abs)
-                .collect();
-            if thetas.len() < 3 || thetas.iter().all(|t| *t == thetas[0]) {
-                continue;
-            }
-            let row: String = (0..6)
-                .map(|c| {
-                    let r = crate::report::r_abs_param(rs, axis, &metrics::name("eR", c, ""));
-                    format!("{r:>9.3}")
-                })
-                .collect();
-            let _ = writeln!(s, "{:<12}{row}", format!("r({label},eR)"));
         }
         let act: Vec<f64> = rs
             .iter()
